@@ -1,0 +1,156 @@
+"""Records that flow out of the core stages (plain data, ROS-free).
+
+Stamps are integer nanoseconds of capture time everywhere in the core, so that a
+value that crosses a ROS message (builtin_interfaces/Time) comes back bit-identical.
+Positions are metres in the lab frame (`mocap`, z up), velocities m/s.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+Foot = Literal["left", "right"]
+EventKind = Literal["heel_contact", "toe_off"]
+EventSource = Literal["load", "kinematic", "reference"]
+Level = Literal["OK", "WARN", "ERROR"]
+
+#: Segment order of /ballistic/segments (contract).
+SEGMENT_NAMES: tuple[str, ...] = (
+    "hat", "thigh_l", "shank_l", "foot_l", "thigh_r", "shank_r", "foot_r")
+#: Landmark order of /ballistic/joints (extension topic, see README): joint centres and
+#: the foot landmarks the kinematic event detector needs.
+JOINT_NAMES: tuple[str, ...] = ("hip_l", "knee_l", "ankle_l", "heel_l", "toe_l",
+                                "hip_r", "knee_r", "ankle_r", "heel_r", "toe_r")
+
+NS_PER_S = 1_000_000_000
+
+
+def other_foot(foot: Foot) -> Foot:
+    """The contralateral foot."""
+    return "right" if foot == "left" else "left"
+
+
+def format_time_ns(stamp_ns: int) -> str:
+    """Seconds as a decimal string with exactly nanosecond precision (e.g. '12.030000000')."""
+    sign = "-" if stamp_ns < 0 else ""
+    a = abs(int(stamp_ns))
+    return f"{sign}{a // NS_PER_S}.{a % NS_PER_S:09d}"
+
+
+def parse_time_ns(text: str) -> int:
+    """Inverse of :func:`format_time_ns` (accepts any decimal seconds string)."""
+    text = text.strip()
+    neg = text.startswith("-")
+    if neg:
+        text = text[1:]
+    whole, _, frac = text.partition(".")
+    frac = (frac + "000000000")[:9]
+    ns = int(whole or "0") * NS_PER_S + int(frac)
+    return -ns if neg else ns
+
+
+def format_value(value: float) -> str:
+    """The one decimal format for step values on /ballistic/steps and in steps.csv."""
+    return f"{float(value):.9g}"
+
+
+@dataclass(frozen=True)
+class SegmentFrame:
+    """One marker frame turned into the 7 segments and the joint centres.
+
+    seg_com: (7, 3) segment COM positions (NaN rows where a segment cannot be computed);
+    seg_axis: (7, 3) unit long axes, distal -> proximal (NaN likewise);
+    joints: (10, 3) joint centres and foot landmarks in JOINT_NAMES order;
+    missing: names of configured markers missing in this frame.
+    """
+    stamp_ns: int
+    seg_com: np.ndarray
+    seg_axis: np.ndarray
+    joints: np.ndarray
+    missing: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class ComSample:
+    """Filtered whole-body COM at one marker frame (emitted after the fixed lag).
+
+    lab/lab_vel: COM in the lab frame; rel_left/rel_right: COM minus the left/right
+    ankle joint centre (lab axes) and their time derivatives. All NaN when invalid.
+    interpolated: the frame lies in a short gap that was bridged by interpolation.
+    """
+    stamp_ns: int
+    lab: np.ndarray
+    lab_vel: np.ndarray
+    rel_left: np.ndarray
+    rel_left_vel: np.ndarray
+    rel_right: np.ndarray
+    rel_right_vel: np.ndarray
+    interpolated: bool = False
+
+    @property
+    def valid(self) -> bool:
+        return bool(np.all(np.isfinite(self.lab)))
+
+
+@dataclass(frozen=True)
+class GaitEvent:
+    """A heel contact or toe-off, time interpolated at the threshold crossing (ns)."""
+    stamp_ns: int
+    foot: Foot
+    kind: EventKind
+    source: EventSource = "load"
+
+
+@dataclass(frozen=True)
+class Step:
+    """The verdict at one toe-off (fields of /ballistic/steps, SI units)."""
+    step: int
+    side: Foot            # the foot leaving the ground
+    stance: Foot          # the other foot, the pendulum pivot
+    toe_off_ns: int
+    com_x: float          # m, COM relative to the stance ankle along progression
+    com_xdot: float       # m/s
+    omega: float          # 1/s
+    energy: float         # J/kg, orbital energy 0.5*xdot^2 - 0.5*omega^2*x^2
+    margin: float         # m, capture margin x + xdot/omega
+    holds: bool           # xdot > -omega*x
+    progression: str = "+x"   # axis used, '+x', '-x', '+y', '-y'
+    heel_contact_ns: int = 0  # stance foot's heel contact opening the double support
+    quality: str = ""         # '' or a ';'-joined list of data-quality notes
+
+    def values(self) -> dict[str, str]:
+        """The KeyValue pairs of the contract, as decimal strings, in contract order."""
+        return {
+            "step": str(self.step),
+            "side": self.side,
+            "stance": self.stance,
+            "toe_off_time": format_time_ns(self.toe_off_ns),
+            "com_x": format_value(self.com_x),
+            "com_xdot": format_value(self.com_xdot),
+            "omega": format_value(self.omega),
+            "energy": format_value(self.energy),
+            "margin": format_value(self.margin),
+            "holds": "true" if self.holds else "false",
+        }
+
+    def sentence(self) -> str:
+        """One human sentence for DiagnosticStatus.message."""
+        if self.holds:
+            return (f"Step {self.step} ({self.side} toe-off): condition holds, "
+                    f"energy {self.energy:+.3f} J/kg, capture margin {self.margin:+.3f} m.")
+        return (f"Step {self.step} ({self.side} toe-off): condition fails, "
+                f"energy {self.energy:+.3f} J/kg, capture point {-self.margin:.3f} m behind "
+                f"the {self.stance} ankle: forward progression needs energy input.")
+
+
+@dataclass(frozen=True)
+class QualityIssue:
+    """A data-quality problem for /ballistic/warnings (reported once per episode)."""
+    stamp_ns: int          # capture time at which the problem was detected
+    node: str              # 'marker_ingest', 'com_estimator', 'gait_events', 'checker', 'convert'
+    level: Level
+    message: str           # what, and since when
+    key: str = ""          # episode key, e.g. 'missing:L_ANK'
+    values: dict[str, str] = field(default_factory=dict)

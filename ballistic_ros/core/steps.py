@@ -1,0 +1,166 @@
+"""The checker stage: COM samples + gait events -> one verdict per toe-off.
+
+At a toe-off of foot F at t (stance S = the other foot), once S's heel contact h < t
+opened the double support: progression axis (parameter, or the dominant axis of the mean
+velocity of COM minus ankle_S over [h, t]); x, xdot = COM minus ankle_S along it,
+linearly interpolated at t; omega = sqrt(g / l), l the mean sagittal COM-ankle_S distance
+over [h, t] (the study's method, section 3.2); energy, margin, holds from core.pendulum.
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Deque
+
+import numpy as np
+
+from . import pendulum
+from .com import axis_vector, detect_axis
+from .config import Config
+from .records import NS_PER_S, ComSample, Foot, GaitEvent, QualityIssue, Step, format_time_ns, other_foot
+
+#: COM history kept beyond the longest double support (s): covers event latency.
+_HISTORY_MARGIN_S = 2.0
+
+
+@dataclass
+class _Pending:
+    side: Foot
+    stance: Foot
+    toe_off_ns: int
+    heel_contact_ns: int
+
+
+class StepChecker:
+    """Streaming step verdicts; feed ComSamples and GaitEvents (each stream in stamp order)."""
+
+    node = "checker"
+
+    def __init__(self, cfg: Config) -> None:
+        self.cfg = cfg
+        self._keep_ns = int((cfg.max_double_support_s + _HISTORY_MARGIN_S) * NS_PER_S)
+        self.step_count = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget history and events (stamps went backwards); the step count goes on."""
+        self._stamps: Deque[int] = deque()
+        self._rows: Deque[np.ndarray] = deque()  # 12: rel_l, vel_l, rel_r, vel_r
+        self._last_com: int | None = None
+        self._reset_events()
+
+    def _reset_events(self) -> None:
+        self._last_event: int | None = None
+        self._heel_contact: dict[str, int | None] = {"left": None, "right": None}
+        self._toe_off: dict[str, int | None] = {"left": None, "right": None}
+        self._pending: list[_Pending] = []
+
+    # -- inputs ------------------------------------------------------------------------
+    def add_com(self, s: ComSample) -> tuple[list[Step], list[QualityIssue]]:
+        issues: list[QualityIssue] = []
+        if self._last_com is not None and s.stamp_ns <= self._last_com:
+            if s.stamp_ns == self._last_com:
+                return [], issues
+            issues.append(QualityIssue(s.stamp_ns, self.node, "WARN",
+                                       f"COM stamps went backwards ({self._last_com / NS_PER_S:.3f} s -> "
+                                       f"{s.stamp_ns / NS_PER_S:.3f} s): step state reset, no verdict "
+                                       f"across the discontinuity", key="backwards"))
+            self.reset()
+        self._last_com = s.stamp_ns
+        self._stamps.append(s.stamp_ns)
+        self._rows.append(np.concatenate([s.rel_left, s.rel_left_vel, s.rel_right, s.rel_right_vel]))
+        while self._stamps and self._stamps[0] < s.stamp_ns - self._keep_ns:
+            self._stamps.popleft()
+            self._rows.popleft()
+        return self._resolve(issues)
+
+    def add_event(self, e: GaitEvent) -> tuple[list[Step], list[QualityIssue]]:
+        issues: list[QualityIssue] = []
+        if self._last_event is not None and e.stamp_ns < self._last_event:
+            issues.append(QualityIssue(e.stamp_ns, self.node, "WARN",
+                                       f"gait-event stamps went backwards ({self._last_event / NS_PER_S:.3f} s -> "
+                                       f"{e.stamp_ns / NS_PER_S:.3f} s): pending steps dropped", key="backwards"))
+            self._reset_events()
+        self._last_event = e.stamp_ns
+        if e.kind == "heel_contact":
+            self._heel_contact[e.foot] = e.stamp_ns
+            return self._resolve(issues)
+        self._toe_off[e.foot] = e.stamp_ns
+        stance = other_foot(e.foot)
+        h = self._heel_contact[stance]
+        t_off_stance = self._toe_off[stance]
+        if h is None or h >= e.stamp_ns or (t_off_stance is not None and t_off_stance > h):
+            return self._resolve(issues)  # no observed double support before this toe-off
+        if e.stamp_ns - h > self.cfg.max_double_support_s * NS_PER_S:
+            issues.append(QualityIssue(e.stamp_ns, self.node, "WARN",
+                                       f"toe-off at {format_time_ns(e.stamp_ns)} s: double support of "
+                                       f"{(e.stamp_ns - h) / NS_PER_S:.2f} s exceeds max_double_support_s; "
+                                       f"no verdict", key=""))
+            return self._resolve(issues)
+        self._pending.append(_Pending(e.foot, stance, e.stamp_ns, h))
+        return self._resolve(issues)
+
+    def flush(self) -> tuple[list[Step], list[QualityIssue]]:
+        """End of input: steps still waiting for COM samples cannot be computed."""
+        issues = [QualityIssue(p.toe_off_ns, self.node, "WARN",
+                               f"toe-off at {format_time_ns(p.toe_off_ns)} s: input ended before the COM "
+                               f"was known there; no verdict") for p in self._pending]
+        self._pending = []
+        return [], issues
+
+    # -- computation -------------------------------------------------------------------
+    def _resolve(self, issues: list[QualityIssue]) -> tuple[list[Step], list[QualityIssue]]:
+        steps: list[Step] = []
+        if not self._pending or not self._stamps:
+            return steps, issues
+        newest = self._stamps[-1]
+        still: list[_Pending] = []
+        for p in self._pending:
+            if newest < p.toe_off_ns:
+                still.append(p)
+                continue
+            step = self._compute(p, issues)
+            if step is not None:
+                steps.append(step)
+        self._pending = still
+        return steps, issues
+
+    def _compute(self, p: _Pending, issues: list[QualityIssue]) -> Step | None:
+        stamps = np.fromiter(self._stamps, dtype=np.int64, count=len(self._stamps))
+        rows = np.stack(self._rows)
+        off = 0 if p.stance == "left" else 6
+        rel, vel = rows[:, off:off + 3], rows[:, off + 3:off + 6]
+        lo = int(np.searchsorted(stamps, p.heel_contact_ns, side="left"))
+        hi = int(np.searchsorted(stamps, p.toe_off_ns, side="left"))  # first sample >= t
+        when = f"toe-off at {format_time_ns(p.toe_off_ns)} s ({p.side})"
+        if lo == 0 and stamps[0] > p.heel_contact_ns:
+            issues.append(QualityIssue(p.toe_off_ns, self.node, "WARN",
+                                       f"{when}: COM not available over the double support; no verdict"))
+            return None
+        a = max(hi - 1, 0)
+        window = slice(lo, hi + 1)
+        if not (np.all(np.isfinite(rel[window])) and np.all(np.isfinite(vel[window]))) or hi - lo < 1:
+            issues.append(QualityIssue(p.toe_off_ns, self.node, "WARN",
+                                       f"{when}: COM invalid during the double support (marker gap); no verdict",
+                                       key=""))
+            return None
+        axis = self.cfg.progression_axis or detect_axis(vel[lo:hi + 1, :2].mean(axis=0))
+        e = axis_vector(axis)
+        ta, tb = stamps[a], stamps[hi]
+        frac = 0.0 if tb == ta else (p.toe_off_ns - ta) / (tb - ta)
+        rel_t = rel[a] + frac * (rel[hi] - rel[a])
+        vel_t = vel[a] + frac * (vel[hi] - vel[a])
+        x = float(rel_t[:2] @ e)
+        xdot = float(vel_t[:2] @ e)
+        in_ds = slice(lo, hi) if stamps[hi] > p.toe_off_ns else slice(lo, hi + 1)
+        sag = np.hypot(rel[in_ds, :2] @ e, rel[in_ds, 2])
+        omega = float(pendulum.natural_frequency(float(sag.mean()), self.cfg.gravity))
+        self.step_count += 1
+        quality = [f"{s} approximated" for s in self.cfg.markers.approximations]
+        return Step(
+            step=self.step_count, side=p.side, stance=p.stance, toe_off_ns=p.toe_off_ns,
+            com_x=x, com_xdot=xdot, omega=omega,
+            energy=float(pendulum.orbital_energy(x, xdot, omega)),
+            margin=float(pendulum.capture_margin(x, xdot, omega)),
+            holds=bool(pendulum.condition_holds(x, xdot, omega)),
+            progression=axis, heel_contact_ns=p.heel_contact_ns, quality=";".join(quality))

@@ -1,0 +1,42 @@
+# ballistic_ros defaults (contract v1). Every node and offline tool reads this first; a params
+# file given with --ros-args --params-file (nodes) or --params (offline tools) overlays it.
+# A file that sets only body_mass_kg and height_m is a complete configuration.
+/**:
+  ros__parameters:
+    subject_id: "subject"
+    body_mass_kg: 0.0        # kg, required (> 0): no silent default for the subject
+    height_m: 0.0            # m, required (> 0)
+    marker_set: sagittal14   # config/markers/<name>.yaml, or a path to a marker-set file
+    anthropometry:
+      table: de_leva_1996    # de_leva_1996 (de Leva 1996, Table 4) | study_table1 (paper Table 1)
+      sex: male              # de Leva column: male | female
+    filter:
+      cutoff_hz: 10.0        # low-pass cut-off, as in the study (FIR, 10 Hz)
+      lag_s: 0.15            # half-length of the zero-phase FIR = fixed output lag (s)
+    gaps:
+      max_interpolate_s: 0.1 # marker gaps up to this long are interpolated once closed (flagged)
+    marker_rate_hz: 0.0      # 0 = detect from the stamps of the first frames
+    events:
+      source: load           # load | kinematic | reference | auto
+      on_fraction: 0.05      # heel contact: summed foot load rises above 5 % of body weight
+      off_fraction: 0.03     # toe-off: falls below 3 % (hysteresis below the 5 % threshold)
+      min_contact_s: 0.1     # a contact shorter than this is a spike, not a heel contact
+      min_swing_s: 0.1       # an unloaded spell shorter than this is not a toe-off
+      silence_s: 0.5         # a load sensor silent this long (data time) is reported
+      baseline_s: 0.2        # unloaded-sensor offset: median over the last 0.2 s of swing
+      kinematic_max_disagreement_s: 0.03
+    progression_axis: ""     # '' = detected per step from the COM velocity; or +x -x +y -y
+    gravity: 9.80665         # m/s^2, standard gravity
+    max_double_support_s: 1.0  # longest double support accepted before a toe-off (s)
+    topics:
+      markers: /mocap/markers
+      markers_type: pointcloud2   # pointcloud2 | marker_array
+      load_left: [/insole/left/heel, /insole/left/toe]
+      load_right: [/insole/right/heel, /insole/right/toe]
+      reference_events: /reference/gait_events
+      segments: /ballistic/segments
+      joints: /ballistic/joints
+      com: /ballistic/com
+      gait_events: /ballistic/gait_events
+      steps: /ballistic/steps
+      warnings: /ballistic/warnings
