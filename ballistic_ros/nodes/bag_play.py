@@ -1,0 +1,436 @@
+"""``bag_play``: replay a rosbag2 bag (sqlite3 or mcap) over DDS without rosbag2.
+
+Usage::
+
+    bag_play BAG [--rate R] [--loop] [--clock] [--topics T ...] [--start-offset S]
+                 [--wait-subscribers N] [--wait-timeout SEC] [--qos-reliable | --qos-best-effort]
+                 [--qos-depth D] [--window W] [--ros-args ...]
+
+This machine has no ``ros2 bag``; ``bag_play`` stands in for ``ros2 bag play`` and the nodes must behave
+the same under either. The bag is read with rosbags (:mod:`ballistic_ros.bagio`), one publisher is created
+per topic with the message class named by the bag (``sensor_msgs/msg/PointCloud2`` ->
+``sensor_msgs.msg.PointCloud2``), and the stored CDR bytes are published as they are
+(``publisher.publish(raw_bytes)``): no deserialisation, the subscribers get byte-identical messages.
+
+Pacing: message i goes out at ``t0 + (log_time_i - log_time_first) / rate`` (wall clock). The log time of a
+bag written by this package is the capture stamp. ``--start-offset S`` skips the first S s of the bag.
+``--loop`` replays until interrupted (the stamps then jump back at each pass, like a restarted source).
+
+QoS (all topics): reliable, volatile, keep-last depth 1000 (``--qos-depth``). ``ros2 bag play`` also
+publishes reliable by default (it adapts to the recorded offered QoS, which for our bags is reliable), so the
+nodes see the same. ``--qos-best-effort`` switches to best effort (``--qos-reliable`` is the default, kept
+for explicitness). A reliable publisher matches both reliable and best-effort subscriptions.
+
+``--rate 0``: as fast as possible, with flow control. What is guaranteed drop-free, and what is not:
+
+* The player and the transport lose nothing: the publisher is reliable and every ``--window`` messages
+  (default 100, never more than the history depth of 1000) the player blocks on
+  ``Publisher.wait_for_all_acked`` until every matched subscription has acknowledged everything sent, so a
+  sample lost on the way (e.g. a full shared-memory or socket buffer) is still in the publisher's history
+  when the subscriber asks for it again. At the end of the bag (any rate) it waits for all
+  acknowledgements before exiting. (Fast DDS sends the heartbeat that makes subscribers acknowledge every
+  3 s by default; the player gives its own writers a 2 ms heartbeat through a Fast DDS XML profile, unless
+  ``FASTRTPS_DEFAULT_PROFILES_FILE`` is already set, so a window costs milliseconds, not seconds.)
+* A DDS acknowledgement means "stored in the subscriber's history", not "taken by its callback", and the
+  subscriber's speed is not visible to the publisher. A subscription with KEEP_ALL history therefore
+  receives every message (it buffers what its callback has not taken yet); a KEEP_LAST subscription loses
+  the oldest unread message once its callback falls behind by more than its depth. A subscriber that must
+  see everything at ``--rate 0`` uses KEEP_ALL, or a depth at least the backlog it can build up.
+* Speed: without subscribers ~20k messages/s; with one subscriber process the acknowledgement rounds pace it
+  to ~4-5k messages/s here (21000 PointCloud2/WrenchStamped messages in ~5 s, none lost with KEEP_ALL or
+  KEEP_LAST 1000 subscriptions).
+
+``--clock``: publishes ``rosgraph_msgs/msg/Clock`` on ``/clock`` (reliable, depth 10; matches the best-effort
+subscription of ``use_sim_time`` nodes) with the bag time: before a message whenever the bag time moved on
+by >= 1 ms since the last clock message (so a message is never > 1 ms of bag time ahead of the clock), and
+every 10 ms of wall time while waiting for the next message (>= 100 Hz).
+
+``--wait-subscribers N``: before the first message, wait until every played topic has >= N matched
+subscriptions (at most ``--wait-timeout`` s, default 30; then a warning and play anyway). Topics are
+volatile: a subscriber that is not matched yet misses what was sent before.
+
+Exit: 0 at the end of the bag (or on SIGINT/SIGTERM: publishing stops and the process exits within 2 s);
+1 with a one-line reason on stderr when the bag cannot be read; 2 on bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import importlib
+import os
+import signal
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import rclpy
+import rclpy.utilities
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
+
+from ballistic_ros import bagio
+from ballistic_ros.core.errors import BallisticError, BagError
+
+NODE_NAME = 'bag_play'
+CLOCK_TOPIC = '/clock'
+CLOCK_MIN_STEP_NS = 1_000_000  # publish /clock before a message when bag time moved >= 1 ms
+CLOCK_WALL_PERIOD_S = 0.01  # and at 100 Hz wall time while waiting
+SLEEP_SLICE_S = 0.01  # longest uninterrupted sleep (keeps SIGINT/SIGTERM handling prompt)
+ACK_SLICE_S = 0.1
+ACK_TIMEOUT_S = 10.0  # per wait for acknowledgements; a subscriber that never acks is given up on
+
+
+def message_class(msgtype: str) -> Any:
+    """The rclpy message class for a rosbag2 type name such as ``sensor_msgs/msg/PointCloud2``."""
+    parts = msgtype.split('/')
+    if len(parts) == 2:  # 'pkg/Type' (ROS 1 style) -> pkg.msg.Type
+        parts = [parts[0], 'msg', parts[1]]
+    if len(parts) != 3 or not all(parts):
+        msg = f'cannot map message type {msgtype!r} to a Python class (expected pkg/msg/Type)'
+        raise BagError(msg)
+    pkg, sub, name = parts
+    try:
+        module = importlib.import_module(f'{pkg}.{sub}')
+        return getattr(module, name)
+    except (ImportError, AttributeError) as err:
+        msg = f'message type {msgtype} is not installed ({type(err).__name__}: {err})'
+        raise BagError(msg) from err
+
+
+def parse_args(argv: Sequence[str]) -> argparse.Namespace:
+    """Parse the player's own arguments (ROS arguments already removed)."""
+    parser = argparse.ArgumentParser(
+        prog='bag_play',
+        description='Replay a rosbag2 bag (sqlite3 or mcap), publishing the stored CDR bytes.',
+    )
+    parser.add_argument('bag', type=Path, help='rosbag2 bag directory (or a .mcap / .db3 file)')
+    parser.add_argument('--rate', type=float, default=1.0, help='speed factor; 0 = as fast as possible')
+    parser.add_argument('--loop', action='store_true', help='replay until interrupted')
+    parser.add_argument('--clock', action='store_true', help='publish /clock (rosgraph_msgs/Clock)')
+    parser.add_argument('--topics', nargs='+', metavar='T', help='play only these topics')
+    parser.add_argument('--start-offset', type=float, default=0.0, metavar='S',
+                        help='skip the first S seconds of the bag')
+    parser.add_argument('--wait-subscribers', type=int, default=0, metavar='N',
+                        help='wait until every topic has >= N subscriptions before playing')
+    parser.add_argument('--wait-timeout', type=float, default=30.0, metavar='SEC',
+                        help='longest wait for --wait-subscribers (then play anyway)')
+    qos = parser.add_mutually_exclusive_group()
+    qos.add_argument('--qos-reliable', dest='reliable', action='store_true', default=True,
+                     help='reliable publishers (default)')
+    qos.add_argument('--qos-best-effort', dest='reliable', action='store_false',
+                     help='best-effort publishers (no flow control at --rate 0)')
+    parser.add_argument('--qos-depth', type=int, default=1000, metavar='D', help='history depth (1000)')
+    parser.add_argument('--window', type=int, default=100, metavar='W',
+                        help='at --rate 0, wait for acknowledgements every W messages')
+    args = parser.parse_args(list(argv))
+    if args.rate < 0:
+        parser.error('--rate must be >= 0')
+    if args.start_offset < 0:
+        parser.error('--start-offset must be >= 0')
+    if args.wait_subscribers < 0:
+        parser.error('--wait-subscribers must be >= 0')
+    if args.qos_depth < 1:
+        parser.error('--qos-depth must be >= 1')
+    if args.window < 1:
+        parser.error('--window must be >= 1')
+    args.window = min(args.window, args.qos_depth)
+    return args
+
+
+class BagPlayer(Node):
+    """Node ``bag_play``: publishes a bag's messages from a playback thread; ``done`` completes at the end."""
+
+    def __init__(self, args: argparse.Namespace, topics: dict[str, str], start_ns: int) -> None:
+        super().__init__(NODE_NAME)
+        self.args = args
+        self.start_ns = start_ns
+        self.done: Future = Future()
+        self.error: str | None = None
+        self._stop = threading.Event()
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=args.qos_depth,
+            reliability=ReliabilityPolicy.RELIABLE if args.reliable else ReliabilityPolicy.BEST_EFFORT,
+            durability=DurabilityPolicy.VOLATILE,
+        )
+        self.pubs: dict[str, Any] = {}
+        for topic, msgtype in sorted(topics.items()):
+            try:
+                cls = message_class(msgtype)
+            except BagError as err:
+                self.get_logger().warning(f'skipping {topic}: {err}')
+                continue
+            self.pubs[topic] = self.create_publisher(cls, topic, qos)
+        self.clock_pub: Any = None
+        if args.clock:
+            from rosgraph_msgs.msg import Clock  # type: ignore[import-untyped]
+
+            self._clock_cls = Clock
+            self.clock_pub = self.create_publisher(
+                Clock, CLOCK_TOPIC, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+            )
+        self._last_clock_ns: int | None = None
+        self._last_clock_wall = 0.0
+        self.published = 0
+        self._thread = threading.Thread(target=self._run, name='bag_play', daemon=True)
+
+    # -- control -------------------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self, timeout: float = 1.0) -> None:
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout)
+
+    def _running(self) -> bool:
+        return not self._stop.is_set() and self.context.ok()
+
+    def _sleep(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while self._running():
+            left = end - time.monotonic()
+            if left <= 0:
+                return
+            self._stop.wait(min(left, SLEEP_SLICE_S))
+
+    # -- clock ---------------------------------------------------------------------------------------------
+
+    def _publish_clock(self, bag_ns: int) -> None:
+        msg = self._clock_cls()
+        sec, nsec = divmod(int(bag_ns), 1_000_000_000)
+        msg.clock.sec = sec
+        msg.clock.nanosec = nsec
+        self.clock_pub.publish(msg)
+        self._last_clock_ns = bag_ns
+        self._last_clock_wall = time.monotonic()
+
+    def _clock_before(self, bag_ns: int) -> None:
+        last = self._last_clock_ns
+        if last is None or bag_ns - last >= CLOCK_MIN_STEP_NS or bag_ns < last:
+            self._publish_clock(bag_ns)
+
+    def _wait_until(self, wall_target: float, bag_of_wall: Any) -> None:
+        """Sleep until the monotonic time ``wall_target``, publishing /clock at >= 100 Hz meanwhile."""
+        while self._running():
+            now = time.monotonic()
+            left = wall_target - now
+            if left <= 0:
+                return
+            if self.clock_pub is not None and now - self._last_clock_wall >= CLOCK_WALL_PERIOD_S:
+                bag_now = bag_of_wall(now)
+                if self._last_clock_ns is None or bag_now > self._last_clock_ns:
+                    self._publish_clock(bag_now)
+            step = min(left, SLEEP_SLICE_S)
+            if self.clock_pub is not None:
+                step = min(step, max(0.0005, self._last_clock_wall + CLOCK_WALL_PERIOD_S - now))
+            self._stop.wait(step)
+
+    # -- acknowledgements ----------------------------------------------------------------------------------
+
+    def _wait_acked(self, pubs: Sequence[Any]) -> None:
+        for pub in pubs:
+            deadline = time.monotonic() + ACK_TIMEOUT_S
+            while self._running():
+                if pub.wait_for_all_acked(Duration(seconds=ACK_SLICE_S)):
+                    break
+                if time.monotonic() > deadline:
+                    self.get_logger().warning(
+                        f'{pub.topic_name}: subscriber did not acknowledge within {ACK_TIMEOUT_S:.0f} s'
+                    )
+                    break
+
+    def wait_for_subscribers(self) -> None:
+        need = self.args.wait_subscribers
+        if need <= 0 or not self.pubs:
+            return
+        deadline = time.monotonic() + self.args.wait_timeout
+        while self._running():
+            short = {t: p.get_subscription_count() for t, p in self.pubs.items()}
+            short = {t: n for t, n in short.items() if n < need}
+            if not short:
+                return
+            if time.monotonic() > deadline:
+                listing = ', '.join(f'{t} ({n})' for t, n in sorted(short.items()))
+                self.get_logger().warning(
+                    f'waited {self.args.wait_timeout:g} s for {need} subscriber(s); playing anyway; '
+                    f'short: {listing}'
+                )
+                return
+            self._stop.wait(0.02)
+
+    # -- playback ------------------------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        try:
+            self.wait_for_subscribers()
+            while self._running():
+                self._play_once()
+                if not self.args.loop:
+                    break
+            if self._running():
+                self._wait_acked(list(self.pubs.values()))
+        except BallisticError as err:
+            self.error = str(err)
+        except Exception as err:  # publishing after shutdown, rcl errors
+            if self._running():
+                self.error = f'{type(err).__name__}: {err}'
+        finally:
+            if not self.done.done():
+                self.done.set_result(self.published)
+
+    def _play_once(self) -> None:
+        rate = self.args.rate
+        window = self.args.window
+        pending: dict[str, Any] = {}
+        in_window = 0
+        first_ns: int | None = None
+        wall0 = 0.0
+
+        def bag_of_wall(now: float) -> int:
+            assert first_ns is not None
+            return first_ns + int((now - wall0) * rate * 1e9)
+
+        topics = list(self.pubs)
+        for topic, _msgtype, log_ns, raw in bagio.iter_raw(self.args.bag, topics, start_ns=self.start_ns):
+            if not self._running():
+                return
+            if first_ns is None:
+                first_ns = log_ns
+                wall0 = time.monotonic()
+            if rate > 0:
+                self._wait_until(wall0 + (log_ns - first_ns) / (rate * 1e9), bag_of_wall)
+                if not self._running():
+                    return
+            if self.clock_pub is not None:
+                self._clock_before(log_ns)
+            pub = self.pubs[topic]
+            pub.publish(raw)
+            self.published += 1
+            if rate == 0 and self.args.reliable:
+                pending[topic] = pub
+                in_window += 1
+                if in_window >= window:
+                    self._wait_acked(list(pending.values()))
+                    pending.clear()
+                    in_window = 0
+        if pending:
+            self._wait_acked(list(pending.values()))
+
+
+# Fast DDS: the writers' heartbeat period (the default 3 s would make every acknowledgement wait take up to
+# 3 s). Only the player's own process loads this profile.
+_FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <data_writer profile_name="ballistic_bag_play_writer" is_default_profile="true">
+      <times>
+        <heartbeatPeriod>
+          <sec>0</sec>
+          <nanosec>2000000</nanosec>
+        </heartbeatPeriod>
+      </times>
+    </data_writer>
+  </profiles>
+</dds>
+"""
+_PROFILE_VARS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+
+
+def _install_fastdds_profile() -> str | None:
+    """Point Fast DDS at the fast-heartbeat profile (before rclpy.init); the temporary file's path or None."""
+    if any(os.environ.get(var) for var in _PROFILE_VARS):
+        return None
+    rmw = os.environ.get('RMW_IMPLEMENTATION', '')
+    if rmw and not rmw.startswith('rmw_fastrtps'):
+        return None
+    fd, path = tempfile.mkstemp(prefix='bag_play_fastdds_', suffix='.xml')
+    with os.fdopen(fd, 'w') as out:
+        out.write(_FASTDDS_PROFILE)
+    for var in _PROFILE_VARS:
+        os.environ[var] = path
+    return path
+
+
+def _start_ns(bag: Path, offset_s: float) -> int | None:
+    if offset_s <= 0:
+        return None
+    start, _end, count = bagio.bag_time_range(bag)
+    if not count:
+        return None
+    return start + int(round(offset_s * 1e9))
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point (console script ``bag_play``)."""
+    raw_argv = list(sys.argv if argv is None else argv)
+    own = rclpy.utilities.remove_ros_args(raw_argv)[1:]
+    args = parse_args(own)
+    # Until rclpy.init installs its handlers, SIGTERM ends the process as cleanly as SIGINT does.
+    signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        topics = bagio.bag_topics(args.bag)
+        if args.topics:
+            missing = sorted(set(args.topics) - set(topics))
+            if missing:
+                raise BagError(f'{args.bag}: topic(s) not in bag: {", ".join(missing)}')
+            topics = {t: topics[t] for t in args.topics}
+        start_ns = _start_ns(args.bag, args.start_offset)
+    except BagError as err:
+        print(f'bag_play: {err}', file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 0
+
+    profile = _install_fastdds_profile()
+    rclpy.init(args=raw_argv)
+    player: BagPlayer | None = None
+    code = 0
+    try:
+        player = BagPlayer(args, topics, start_ns or 0)
+        if profile is not None:  # loaded with the participant; our child processes (none) need not see it
+            for var in _PROFILE_VARS:
+                os.environ.pop(var, None)
+        if not player.pubs:
+            print(f'bag_play: {args.bag}: no playable topic', file=sys.stderr)
+            return 1
+        player.get_logger().info(
+            f'playing {args.bag} ({len(player.pubs)} topics) at rate {args.rate:g}'
+            + (' with /clock' if args.clock else '')
+            + (' in a loop' if args.loop else '')
+        )
+        player.start()
+        rclpy.spin_until_future_complete(player, player.done)
+        if player.error:
+            print(f'bag_play: {player.error}', file=sys.stderr)
+            code = 1
+        else:
+            player.get_logger().info(f'done: {player.published} messages published')
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if player is not None:
+            player.stop()
+            player.destroy_node()
+        rclpy.utilities.try_shutdown()
+        if profile is not None:
+            with contextlib.suppress(OSError):
+                os.remove(profile)
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
