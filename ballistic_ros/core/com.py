@@ -160,8 +160,9 @@ class ComEstimator:
             return out, issues
         for value, interpolated in self._gaps.flush():
             out += self._filt(self._held.popleft(), value, interpolated, issues)
+        tail: list[QualityIssue] = []  # the end of input is not a data-quality problem
         for pos, vel in self._filter.flush():
-            out.append(self._sample(*self._meta.popleft(), pos, vel, issues))
+            out.append(self._sample(*self._meta.popleft(), pos, vel, tail))
         return out, issues
 
 

@@ -1,0 +1,637 @@
+"""Synthetic walking with exact ground truth (tests, the demo bag).
+
+The model is sagittal (s along progression, z up, lateral offsets for left/right), then
+placed in the lab so that walking goes along ``direction``:
+
+- **Single support** (stance ankle fixed): the COM relative to the stance ankle follows the
+  closed-form LIPM of core/pendulum.py from the toe-off state (x0, xdot0), xdot0 from the
+  step's toe-off energy E by equation (8). The step is purely ballistic when the LIPM
+  reaches the heel-contact position in a plausible time (0.30-0.55 s) at a velocity the
+  next double support can turn into the next toe-off velocity. Otherwise (E < 0 turns
+  back, a small E creeps, the energy changes a lot from one step to the next) an
+  ankle-torque acceleration a(t) = A0 + A1 t + A2 t^2 + A3 t^3 is added,
+  x'' = omega^2 x + a(t), solved in closed form: A0 > 0 only for a slow toe-off (the COM
+  would stall within 0.25 s), A1..A3 such that the COM reaches the heel-contact position
+  with the wanted velocity and acceleration. The toe-off state is the LIPM one regardless.
+- **Double support**: a quintic Hermite from the single-support end state (position,
+  velocity, acceleration) to the next toe-off state, so the COM is C2 everywhere.
+- **Vertical**: COM height constant in double support, a smooth bump (C2, zero at the ends)
+  in single support, highest at mid-stance; the summed foot load is M (g + z'') (a double
+  hump), shared between the feet by a piecewise-linear transfer in double support.
+- **Feet**: flat; the stance foot is fixed; the swing foot translates on a smooth arc.
+  Legs by 2-link inverse kinematics hip -> ankle (knee forward). Upright trunk.
+- **Markers consistent with the core**: the pelvis position is solved by fixed-point
+  iteration so that ``SegmentModel.body_com(SegmentModel.compute(markers)[0])`` equals the
+  designed COM at every marker stamp.
+
+Event times are the load threshold crossings (int ns): the loads are built so the summed
+foot load crosses ``on_fraction`` x BW rising exactly at each heel contact and
+``off_fraction`` x BW falling exactly at each toe-off (noise aside); the foot touches down
+(and is fixed from then on) a few ms before its heel-contact crossing and leaves a few ms
+after its toe-off crossing (the steep 20 ms load ramps). The recording starts
+and ends in single support (a long first and last step), with at least 0.5 s of data
+before the first event and after the last toe-off.
+
+Truth per toe-off with a preceding heel contact of the stance foot is computed the way the
+pipeline computes a step (docs/design.md "Steps"), from the exact model: x, xdot at the
+toe-off, omega from the mean sagittal COM-ankle distance over the double support on a
+1 kHz grid, energy/margin/holds from core/pendulum.py.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from . import pendulum
+from .config import load_config
+from .records import NS_PER_S, Foot, GaitEvent, other_foot
+from .segments import SegmentModel
+
+__all__ = ["SyntheticStepTruth", "SyntheticGait", "generate_gait", "direction_vectors",
+           "quintic_coefficients", "LOAD_TOPICS"]
+
+#: Insole topics (contract defaults) -> (foot, part).
+LOAD_TOPICS: dict[str, tuple[Foot, str]] = {
+    "/insole/left/heel": ("left", "heel"), "/insole/left/toe": ("left", "toe"),
+    "/insole/right/heel": ("right", "heel"), "/insole/right/toe": ("right", "toe"),
+}
+_DIRECTIONS = ("+x", "-x", "+y", "-y")
+
+# Body proportions (fractions of height; Drillis & Contini via Winter, Biomechanics and
+# Motor Control of Human Movement, Fig. 4.1) and marker placement (m at 1.75 m, scaled).
+_THIGH_H = 0.245          # hip (greater trochanter) -> knee
+_SHANK_H = 0.246          # knee -> ankle (lateral malleolus)
+_ANKLE_H = 0.039          # ankle height above the floor
+_SHOULDER_ABOVE_HIP_H = 0.288
+_EAR_ABOVE_HIP_H = 0.406
+_COM_ABOVE_ANKLE_H = 0.49   # COM height above ankle level in double support
+_HIP_HALF_WIDTH = 0.09    # m, lateral offset of each hip (and foot) from the mid-line
+_SHOULDER_HALF_WIDTH = 0.19
+_EAR_HALF_WIDTH = 0.075
+_HEEL_OFFSET = (-0.065, -0.040)   # HEE relative to ANK (forward, up), m at 1.75 m
+_TOE_OFFSET = (0.135, -0.045)     # TOE (5th metatarsal head) relative to ANK
+
+# Timing and geometry ranges (m at 1.75 m height, s).
+_X0_RANGE = (-0.16, -0.10)        # COM behind the new stance ankle at toe-off
+_TRAIL_RANGE = (0.19, 0.23)       # COM ahead of the trailing ankle at toe-off
+_DS_TARGET = (0.09, 0.13)         # s, double-support duration aimed at
+_SHIFT_MIN = 0.03                 # m, smallest COM displacement during double support
+_HC_MAX_BEHIND = 0.22             # COM at most this far behind the landing ankle
+_LIFT_RANGE = (0.05, 0.08)        # swing ankle lift
+_SS_RANGE = (0.30, 0.55)          # single-support duration accepted as ballistic
+_SS_PUSHED = (0.30, 0.70)         # durations allowed for a pushed/braked single support
+_SS_FIRST = (0.65, 1.00)          # the first single support (the recording starts in it)
+_SS_END_S = 0.70                  # the last single support (the recording ends in it)
+_DS_ACC = 0.8                     # m/s^2, velocity change allowed across a double support / its duration
+_DS_RANGE = (0.06, 0.22)
+_V_MIN = 0.15                     # m/s, slowest COM velocity at toe-off
+_T_STALL = 0.25                   # s, a slower toe-off gets an ankle push from toe-off on
+_V_END = (0.25, 1.2)              # m/s, COM velocity at the end of the last single support
+_BUMP_ACC = 2.4                   # m/s^2, peak downward COM acceleration at mid-stance
+_BUMP_MAX = 0.025                 # m, largest mid-stance rise
+_RAMP_S = 0.020                   # load transfer: steep ramps of this duration ...
+_RAMP_SHARE = 0.45                # ... moving this share of the weight
+_PRE_S = 0.05                     # first toe-off this long before the recording starts
+_POST_S = 0.60                    # recording ends this long after the last toe-off
+_LOAD_CLOCK_OFFSET_NS = 370_123   # load stamps are not aligned with marker stamps
+_ENERGY_RANGE = (-0.10, 0.25)
+_STANCE_S = 0.65                  # nominal contact duration for the contacts cut by the recording
+
+
+@dataclass(frozen=True)
+class SyntheticStepTruth:
+    """Exact verdict at one toe-off that has a preceding double support."""
+    side: str
+    stance: str
+    toe_off_ns: int
+    heel_contact_ns: int
+    com_x: float
+    com_xdot: float
+    omega: float
+    energy: float
+    margin: float
+    holds: bool
+    design_energy: float = float("nan")   # the drawn E (with the single-support omega)
+    design_omega: float = float("nan")    # the single-support LIPM omega
+
+
+@dataclass(frozen=True)
+class SyntheticGait:
+    """A generated walk: markers, insole loads, true events, per-step truth."""
+    marker_names: tuple[str, ...]
+    marker_stamps_ns: np.ndarray
+    markers: np.ndarray
+    load_stamps_ns: np.ndarray
+    loads: dict[str, np.ndarray]
+    events: list[GaitEvent]
+    steps: list[SyntheticStepTruth]
+    com: np.ndarray
+    body_mass_kg: float
+    height_m: float
+    progression_axis: str
+    params: dict[str, Any]
+    #: Diagnostics: fixed-point residual (m), largest hip-ankle distance / leg length.
+    info: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def load_items(self) -> list[tuple[str, int, float]]:
+        """All load samples as (topic, stamp_ns, fz), in stamp order (topics in LOAD_TOPICS order)."""
+        out = []
+        for j, stamp in enumerate(self.load_stamps_ns.tolist()):
+            for topic in LOAD_TOPICS:
+                out.append((topic, int(stamp), float(self.loads[topic][j])))
+        return out
+
+
+def direction_vectors(direction: str) -> tuple[np.ndarray, np.ndarray]:
+    """Unit forward vector e and left vector n = z x e in the lab for '+x', '-x', '+y', '-y'."""
+    if direction not in _DIRECTIONS:
+        raise ValueError(f"direction: expected one of {', '.join(_DIRECTIONS)}, got {direction!r}")
+    e = np.zeros(3)
+    e["xy".index(direction[1])] = 1.0 if direction[0] == "+" else -1.0
+    n = np.cross([0.0, 0.0, 1.0], e)
+    return e, n
+
+
+def quintic_coefficients(p0: float, v0: float, a0: float, p1: float, v1: float, a1: float,
+                         duration: float) -> np.ndarray:
+    """Coefficients c0..c5 of p(tau) = sum c_i tau^i, tau in [0, 1], matching position,
+    velocity and acceleration at both ends of an interval of ``duration`` s."""
+    V0, A0, V1, A1 = v0 * duration, a0 * duration ** 2, v1 * duration, a1 * duration ** 2
+    D = p1 - p0
+    return np.array([
+        p0, V0, A0 / 2.0,
+        10 * D - 6 * V0 - 4 * V1 - (3 * A0 - A1) / 2.0,
+        -15 * D + 8 * V0 + 7 * V1 + (3 * A0 - 2 * A1) / 2.0,
+        6 * D - 3 * (V0 + V1) - (A0 - A1) / 2.0,
+    ])
+
+
+def _poly(c: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Value, first and second tau-derivatives of quintics with coefficient rows c (..., 6)."""
+    p = np.zeros_like(tau)
+    d1 = np.zeros_like(tau)
+    d2 = np.zeros_like(tau)
+    for i in range(5, -1, -1):
+        d2 = d2 * tau + 2 * d1
+        d1 = d1 * tau + p
+        p = p * tau + c[..., i]
+    return p, d1, d2
+
+
+def _smooth5(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Quintic smoothstep 10t^3 - 15t^4 + 6t^5 and its derivatives (zero slope/curvature at 0, 1)."""
+    return _poly(np.array([0.0, 0.0, 0.0, 10.0, -15.0, 6.0]), tau)
+
+
+def _bump(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """64 t^3 (1-t)^3 (peak 1 at t = 1/2; value, slope, curvature 0 at both ends) and derivatives."""
+    u = tau * (1.0 - tau)
+    du = 1.0 - 2.0 * tau
+    return 64.0 * u ** 3, 192.0 * u ** 2 * du, 64.0 * (6.0 * u * du ** 2 - 6.0 * u ** 2)
+
+
+def _push_response(omega: float, t: np.ndarray) -> np.ndarray:
+    """Responses to the ankle-torque accelerations 1, t, t^2, t^3 from rest:
+    g_i'' = omega^2 g_i + t^i, g_i(0) = g_i'(0) = 0. Returns (3, 4, ...): [value, velocity,
+    acceleration][i]."""
+    t = np.asarray(t, dtype=float)
+    w2 = omega ** 2
+    ch, sh = np.cosh(omega * t), np.sinh(omega * t)
+    g = np.stack([(ch - 1) / w2,
+                  -t / w2 + sh / omega ** 3,
+                  -t ** 2 / w2 - 2 / w2 ** 2 + 2 * ch / w2 ** 2,
+                  -t ** 3 / w2 - 6 * t / w2 ** 2 + 6 * sh / omega ** 5])
+    dg = np.stack([sh / omega,
+                   (ch - 1) / w2,
+                   -2 * t / w2 + 2 * sh / omega ** 3,
+                   -3 * t ** 2 / w2 - 6 / w2 ** 2 + 6 * ch / w2 ** 2])
+    ddg = w2 * g + np.stack([np.ones_like(t), t, t ** 2, t ** 3])
+    return np.stack([g, dg, ddg])
+
+
+@dataclass
+class _Single:
+    """One single-support phase: stance ankle at s = ankle; LIPM plus an ankle-torque
+    acceleration a(t) = push . (1, t, t^2, t^3) (t from toe-off; the toe-off state is the
+    LIPM one whatever the push)."""
+    t0: float
+    duration: float
+    ankle: float
+    x0: float
+    xdot0: float
+    omega: float
+    push: np.ndarray
+    rise: float
+
+    def state(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """COM s, s', s'' at absolute times t (s)."""
+        tt = np.asarray(t, dtype=float) - self.t0
+        x, xd = pendulum.lipm_state(self.x0, self.xdot0, self.omega, tt)
+        xdd = self.omega ** 2 * x
+        if np.any(self.push != 0):
+            r = np.tensordot(self.push, _push_response(self.omega, tt), axes=(0, 1))
+            x, xd, xdd = x + r[0], xd + r[1], xdd + r[2]
+        return self.ankle + x, xd, xdd
+
+
+class _Model:
+    """The sagittal design: COM (s, z) and both feet as closed-form functions of time (s)."""
+
+    def __init__(self) -> None:
+        self.bounds: list[float] = []      # phase start times
+        self.phases: list[Any] = []        # _Single | (t0, T, coeffs) double support
+        self.z_ds = 0.0
+        # per foot: stance s before its first swing, and swings (t_lift, t_land, s_from, s_to, lift)
+        self.feet: dict[str, tuple[float, list[tuple[float, float, float, float, float]]]] = {}
+        self.lateral: dict[str, float] = {}
+
+    def com(self, t: np.ndarray) -> tuple[np.ndarray, ...]:
+        """COM s, z and their first and second derivatives at times t (vectorised)."""
+        t = np.asarray(t, dtype=float)
+        idx = np.clip(np.searchsorted(np.asarray(self.bounds), t, side="right") - 1, 0, len(self.phases) - 1)
+        s, sd, sdd = (np.zeros_like(t) for _ in range(3))
+        z = np.full_like(t, self.z_ds)
+        zd, zdd = np.zeros_like(t), np.zeros_like(t)
+        for i in np.unique(idx):
+            m = idx == i
+            ph = self.phases[i]
+            if isinstance(ph, _Single):
+                s[m], sd[m], sdd[m] = ph.state(t[m])
+                tau = (t[m] - ph.t0) / ph.duration
+                b, db, ddb = _bump(tau)
+                z[m] += ph.rise * b
+                zd[m] = ph.rise * db / ph.duration
+                zdd[m] = ph.rise * ddb / ph.duration ** 2
+            else:
+                t0, dur, c = ph
+                p, d1, d2 = _poly(c, (t[m] - t0) / dur)
+                s[m], sd[m], sdd[m] = p, d1 / dur, d2 / dur ** 2
+        return s, z, sd, zd, sdd, zdd
+
+    def foot(self, side: str, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Ankle s, height above ankle level, and their velocities for one foot at times t."""
+        t = np.asarray(t, dtype=float)
+        s0, swings = self.feet[side]
+        s = np.full_like(t, s0)
+        lift, sd, liftd = np.zeros_like(t), np.zeros_like(t), np.zeros_like(t)
+        for t_lift, t_land, a, b, h in swings:
+            s[t >= t_land] = b
+            m = (t >= t_lift) & (t < t_land)
+            dur = t_land - t_lift
+            tau = (t[m] - t_lift) / dur
+            p, d1, _ = _smooth5(tau)
+            q, e1, _ = _bump(tau)
+            s[m] = a + (b - a) * p
+            sd[m] = (b - a) * d1 / dur
+            lift[m] = h * q
+            liftd[m] = h * e1 / dur
+        return s, lift, sd, liftd
+
+
+def _draw_energies(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Toe-off energies: >= 2 clearly negative (<= -0.06), several >= +0.06, one near 0 (but
+    |E| >= 0.02, beyond what filtering changes, so the verdict is not a coin toss)."""
+    n_neg = 2 if n >= 4 else (1 if n >= 2 else 0)
+    n_neg = max(n_neg, int(round(0.2 * n)))
+    n_zero = 1 if n >= 6 else 0
+    n_pos = n - n_neg - n_zero
+    vals = np.concatenate([rng.uniform(_ENERGY_RANGE[0], -0.06, n_neg), rng.choice([-1.0, 1.0], n_zero) * rng.uniform(0.02, 0.04, n_zero),
+                           rng.uniform(0.06, _ENERGY_RANGE[1], n_pos)])
+    return rng.permutation(vals)
+
+
+def _pelvis_markers(pelvis: np.ndarray, e: np.ndarray, n: np.ndarray, up: np.ndarray,
+                    height: float) -> dict[str, np.ndarray]:
+    sc = height / 1.75
+    sho = pelvis + _SHOULDER_ABOVE_HIP_H * height * up
+    ear = pelvis + _EAR_ABOVE_HIP_H * height * up
+    return {
+        "L_GTR": pelvis + _HIP_HALF_WIDTH * sc * n, "R_GTR": pelvis - _HIP_HALF_WIDTH * sc * n,
+        "L_SHO": sho + _SHOULDER_HALF_WIDTH * sc * n, "R_SHO": sho - _SHOULDER_HALF_WIDTH * sc * n,
+        "L_EAR": ear + _EAR_HALF_WIDTH * sc * n, "R_EAR": ear - _EAR_HALF_WIDTH * sc * n,
+    }
+
+
+def _knee(hip: np.ndarray, ankle: np.ndarray, forward: np.ndarray, thigh: float,
+          shank: float) -> tuple[np.ndarray, np.ndarray]:
+    """2-link IK: knee (T, 3) in the plane of hip, ankle and ``forward``, bent forward;
+    also the hip-ankle distance / (thigh + shank) (clamped straight beyond 1)."""
+    d = ankle - hip
+    dist = np.linalg.norm(d, axis=-1, keepdims=True)
+    u = d / dist
+    a = (thigh ** 2 - shank ** 2 + dist ** 2) / (2.0 * dist)
+    b = np.sqrt(np.clip(thigh ** 2 - a ** 2, 0.0, None))
+    f = forward - np.sum(forward * u, axis=-1, keepdims=True) * u
+    f /= np.linalg.norm(f, axis=-1, keepdims=True)
+    return hip + a * u + b * f, dist[..., 0] / (thigh + shank)
+
+
+def generate_gait(seed: int = 0, n_steps: int = 12, marker_rate_hz: float = 100.0,
+                  load_rate_hz: float = 500.0, direction: str = "+x",
+                  energies: Sequence[float] | None = None, body_mass_kg: float = 70.0,
+                  height_m: float = 1.75, start_time_s: float = 1.0, on_fraction: float = 0.05,
+                  off_fraction: float = 0.03, noise_n: float = 2.0) -> SyntheticGait:
+    """Generate a synthetic walk of ``n_steps`` toe-offs with truth (see the module doc)."""
+    if n_steps < 1:
+        raise ValueError(f"n_steps: expected >= 1, got {n_steps}")
+    if not (0 < off_fraction <= on_fraction <= 0.4):
+        raise ValueError("expected 0 < off_fraction <= on_fraction <= 0.4")
+    if marker_rate_hz <= 0 or load_rate_hz <= 0:
+        raise ValueError("rates must be > 0 Hz")
+    if noise_n < 0:
+        raise ValueError("noise_n must be >= 0")
+    e_vec, n_vec = direction_vectors(direction)
+    up = np.array([0.0, 0.0, 1.0])
+    rng = np.random.default_rng(seed)
+
+    params: dict[str, Any] = {"subject_id": "synthetic", "body_mass_kg": float(body_mass_kg),
+                              "height_m": float(height_m), "events.on_fraction": float(on_fraction),
+                              "events.off_fraction": float(off_fraction)}
+    cfg = load_config(overrides=params)
+    gravity = cfg.gravity
+    body_weight = cfg.body_weight_n
+    H = float(height_m)
+    sc = H / 1.75
+    thigh, shank, ankle_h = _THIGH_H * H, _SHANK_H * H, _ANKLE_H * H
+    l_z = _COM_ABOVE_ANKLE_H * H
+    omega = float(pendulum.natural_frequency(l_z + 0.015 * sc, gravity))
+
+    if energies is None:
+        E_truth = _draw_energies(rng, n_steps)
+    else:
+        E_truth = np.asarray(list(energies), dtype=float)
+        if E_truth.shape != (n_steps,):
+            raise ValueError(f"energies: expected {n_steps} values, got {E_truth.size}")
+    n = n_steps
+    # Index k = 0..n: single support k follows toe-off k; toe-offs 1..n carry the truth.
+    E = np.concatenate([[rng.uniform(0.02, 0.06)], E_truth])
+    x0 = rng.uniform(*_X0_RANGE, n + 2) * sc
+    # COM far enough behind the ankle that the toe-off velocity is at least _V_MIN.
+    x0[: n + 1] = -np.maximum(-x0[: n + 1], np.sqrt(np.maximum(_V_MIN ** 2 - 2 * E, 0.0)) / omega)
+    xdot0 = np.concatenate([pendulum.velocity_from_energy(x0[: n + 1], E, omega), [0.5]])
+    trail = rng.uniform(*_TRAIL_RANGE, n + 1) * sc           # COM - trailing ankle at toe-off k+1
+    ds_target = rng.uniform(*_DS_TARGET, n + 1)               # double-support durations aimed at
+    lifts = rng.uniform(*_LIFT_RANGE, n + 3) * sc
+    # Step k lands ankle k+1 at length L_k = trail_k - x0_{k+1}, so that the trailing leg
+    # reaches at toe-off k+1; the COM shifts by shift_k during double support k+1.
+    step_len = trail - x0[1:]
+    ankles = np.zeros(n + 3)  # ankles[j + 1] = a_j, j = -1..n+1
+    ankles[0] = -(rng.uniform(*_TRAIL_RANGE) * sc - x0[0])
+    for k in range(n + 1):
+        ankles[k + 2] = ankles[k + 1] + step_len[k]
+
+    def single(k: int, t0: float, x_end: float, v_to: float, t_ds: float) -> _Single:
+        """Single support k reaching x_end (COM - ankle k) at its heel contact.
+
+        Ballistic (no ankle torque) when that takes a plausible time and ends at a velocity
+        the next double support turns into the next toe-off velocity ``v_to`` (``t_ds``
+        later) at a moderate acceleration. Otherwise an ankle push/brake (cubic in time)
+        brings the COM to x_end with that velocity, and an end acceleration for which the
+        double support's acceleration is about linear, in a time set by the distance."""
+        xk, vk = float(x0[k]), float(xdot0[k])
+        dv_max = _DS_ACC * t_ds
+        v_target = v_to
+        if 0 < k < n and initial_push(k) == 0.0:
+            T_bal = pendulum.time_to_reach(xk, vk, omega, x_end)
+            if _SS_RANGE[0] <= T_bal <= _SS_RANGE[1]:
+                v_bal = float(pendulum.lipm_state(xk, vk, omega, T_bal)[1])
+                if abs(v_bal - v_to) <= dv_max:
+                    T = round(T_bal * NS_PER_S) / NS_PER_S
+                    return _Single(t0, T, float(ankles[k + 1]), xk, vk, omega, np.zeros(4), rise(T))
+                v_target = v_to + float(np.clip(v_bal - v_to, -dv_max, dv_max))
+        if k == n:      # the recording ends in this one
+            # slowing down or speeding up so the average velocity fits the distance
+            T, a_target = _SS_END_S, 0.0
+            v_target = float(np.clip(2.0 * (x_end - xk) / T - vk, *_V_END))
+        else:
+            lo, hi = _SS_FIRST if k == 0 else _SS_PUSHED
+            T = float(np.clip(2.0 * (x_end - xk) / (vk + v_target), lo, hi))
+            a_target = 2.0 * (v_to - v_target) / t_ds - toe_off_acc(k + 1)
+        T = round(T * NS_PER_S) / NS_PER_S
+        x_T, v_T = (float(v) for v in pendulum.lipm_state(xk, vk, omega, T))
+        resp = _push_response(omega, np.array(T))       # (3, 4)
+        a0 = initial_push(k)
+        push = np.concatenate([[a0], np.linalg.solve(
+            resp[:, 1:], np.array([x_end - x_T, v_target - v_T, a_target - omega ** 2 * x_T]) - a0 * resp[:, 0])])
+        return _Single(t0, T, float(ankles[k + 1]), xk, vk, omega, push, rise(T))
+
+    def initial_push(k: int) -> float:
+        """Ankle push at toe-off k for a slow toe-off (the COM would stall within _T_STALL)."""
+        return max(0.0, -omega ** 2 * float(x0[k]) - float(xdot0[k]) / _T_STALL)
+
+    def toe_off_acc(k: int) -> float:
+        return omega ** 2 * float(x0[k]) + initial_push(k)
+
+    def rise(T: float) -> float:
+        return min(_BUMP_ACC * T ** 2 / 24.0, _BUMP_MAX * sc)
+
+    model = _Model()
+    model.z_ds = ankle_h + l_z
+    # Phase boundaries are int ns relative to toe-off 0 (the event times), as floats in s.
+    o_ns = [0]
+    h_ns: list[int] = []
+    for k in range(n + 1):
+        # COM shift in the following double support ~ its duration x mean velocity; the
+        # landing ankle at most _HC_MAX_BEHIND ahead of the COM.
+        v_to = float(xdot0[k + 1])
+        shift_hi = float(x0[k + 1]) + _HC_MAX_BEHIND * sc
+        shift = min(_SHIFT_MIN * sc, shift_hi)
+        t_to = o_ns[-1] / NS_PER_S
+        for _ in range(6):
+            ss = single(k, t_to, float(trail[k]) - shift, v_to, float(ds_target[k]))
+            v_end = float(ss.state(np.array(t_to + ss.duration))[1])
+            shift = float(np.clip(ds_target[k] * 0.5 * (v_end + v_to), _SHIFT_MIN * sc, shift_hi))
+        ss = single(k, t_to, float(trail[k]) - shift, v_to, float(ds_target[k]))
+        model.bounds.append(t_to)
+        model.phases.append(ss)
+        h_ns.append(o_ns[-1] + round(ss.duration * NS_PER_S))
+        if k == n:
+            break
+        t_hc = h_ns[-1] / NS_PER_S
+        s_end, v_end, acc_end = (float(np.asarray(v)) for v in ss.state(np.array(t_hc)))
+        p_to = ankles[k + 2] + x0[k + 1]
+        T_ds = float(np.clip((p_to - s_end) / (0.5 * (v_end + v_to)), *_DS_RANGE))
+        o_ns.append(h_ns[-1] + round(T_ds * NS_PER_S))
+        T_ds = (o_ns[-1] - h_ns[-1]) / NS_PER_S
+        c = quintic_coefficients(s_end, v_end, acc_end, p_to, v_to, toe_off_acc(k + 1), T_ds)
+        model.bounds.append(t_hc)
+        model.phases.append((t_hc, T_ds, c))
+
+    # Absolute times: first toe-off _PRE_S before the recording starts.
+    start_ns = int(round(start_time_s * NS_PER_S))
+    t0_ns = start_ns - int(round(_PRE_S * NS_PER_S))
+    o_abs = [t0_ns + v for v in o_ns]          # toe-offs 0..n
+    h_abs = [t0_ns + v for v in h_ns]          # heel contacts 1..n+1 (n+1 after the recording)
+    end_ns = o_abs[n] + int(round(_POST_S * NS_PER_S))
+
+    # Feet. Foot of ankle j (j = -1..n+1) is sides[j % 2]; ankle j lands at heel contact j.
+    first: Foot = "right" if rng.integers(2) else "left"   # foot leaving at toe-off 0
+    side_of: list[Foot] = [first, other_foot(first)]       # side_of[(j + 1) % 2] for ankle j
+
+    def side(j: int) -> Foot:
+        return side_of[(j + 1) % 2]
+
+    ramp = _RAMP_S
+    d_on = on_fraction * ramp / _RAMP_SHARE
+    d_off = off_fraction * ramp / _RAMP_SHARE
+    to_s = [(v - t0_ns) / NS_PER_S for v in o_abs]   # seconds relative to o_0
+    hc_s = [(v - t0_ns) / NS_PER_S for v in h_abs]   # hc_s[k] = heel contact k+1
+    for s_name in ("left", "right"):
+        model.feet[s_name] = (0.0, [])
+        model.lateral[s_name] = (_HIP_HALF_WIDTH if s_name == "left" else -_HIP_HALF_WIDTH) * sc
+    # ankle j = -1 lifts at toe-off 0; ankle j (0..n-1) lifts at toe-off j+1; lands as ankle j+2.
+    for j in range(-1, n):
+        t_lift = to_s[j + 1] + d_off
+        t_land = hc_s[j + 1] - d_on      # heel contact j+2 is hc_s[j+1]
+        s0, swings = model.feet[side(j)]
+        if not swings:
+            s0 = ankles[j + 1]
+        swings.append((t_lift, t_land, ankles[j + 1], ankles[j + 3], float(lifts[j + 1])))
+        model.feet[side(j)] = (s0, swings)
+
+    # Marker stamps (exact multiples of the period) and the lab placement.
+    n_first = math.ceil(start_ns * marker_rate_hz / NS_PER_S - 1e-6)
+    n_last = math.floor(end_ns * marker_rate_hz / NS_PER_S + 1e-6)
+    m_idx = np.arange(n_first, n_last + 1, dtype=np.int64)
+    stamps = np.round(m_idx * (NS_PER_S / marker_rate_hz)).astype(np.int64)
+    stamps = stamps[(stamps >= start_ns) & (stamps <= end_ns)]
+    tm = (stamps - t0_ns) / NS_PER_S
+    origin = np.array([0.3, -0.2, 0.0]) - 0.5 * (ankles[0] + ankles[-1]) * e_vec
+
+    def lab(s: np.ndarray, y: np.ndarray | float, z: np.ndarray | float) -> np.ndarray:
+        s, y, z = (np.broadcast_to(np.asarray(v, dtype=float), np.shape(s)) for v in (s, y, z))
+        return origin + s[..., None] * e_vec + y[..., None] * n_vec + z[..., None] * up
+
+    def lab_vec(s: np.ndarray, y: np.ndarray | float, z: np.ndarray | float) -> np.ndarray:
+        s, y, z = (np.broadcast_to(np.asarray(v, dtype=float), np.shape(s)) for v in (s, y, z))
+        return s[..., None] * e_vec + y[..., None] * n_vec + z[..., None] * up
+
+    cs, cz, *_ = model.com(tm)
+    com_lab = lab(cs, 0.0, cz)
+    markers_by_name: dict[str, np.ndarray] = {}
+    ankles_lab: dict[str, np.ndarray] = {}
+    for s_name, pre in (("left", "L_"), ("right", "R_")):
+        fs, flift, _, _ = model.foot(s_name, tm)
+        y = model.lateral[s_name]
+        ank = lab(fs, y, ankle_h + flift)
+        ankles_lab[s_name] = ank
+        markers_by_name[pre + "ANK"] = ank
+        markers_by_name[pre + "HEE"] = ank + lab_vec(np.full_like(fs, _HEEL_OFFSET[0] * sc), 0.0, _HEEL_OFFSET[1] * sc)
+        markers_by_name[pre + "TOE"] = ank + lab_vec(np.full_like(fs, _TOE_OFFSET[0] * sc), 0.0, _TOE_OFFSET[1] * sc)
+
+    seg = SegmentModel(cfg)
+    names = tuple(cfg.markers.markers)
+    index = {m: i for i, m in enumerate(names)}
+    missing = set(index) - {"L_EAR", "L_SHO", "L_GTR", "L_KNE", "L_ANK", "L_HEE", "L_TOE",
+                            "R_EAR", "R_SHO", "R_GTR", "R_KNE", "R_ANK", "R_HEE", "R_TOE"}
+    if missing:
+        raise ValueError(f"synthetic gait needs the sagittal14 marker set, got {cfg.markers.name}")
+    xyz = np.zeros((len(tm), len(names), 3))
+    for m, v in markers_by_name.items():
+        xyz[:, index[m]] = v
+    forward = np.broadcast_to(e_vec, com_lab.shape)
+    stretch = np.zeros(len(tm))
+
+    def place(pelvis: np.ndarray) -> np.ndarray:
+        nonlocal stretch
+        for m, v in _pelvis_markers(pelvis, e_vec, n_vec, up, H).items():
+            xyz[:, index[m]] = v
+        st = []
+        for pre in ("L_", "R_"):
+            knee, ratio = _knee(xyz[:, index[pre + "GTR"]], xyz[:, index[pre + "ANK"]], forward, thigh, shank)
+            xyz[:, index[pre + "KNE"]] = knee
+            st.append(ratio)
+        stretch = np.maximum(st[0], st[1])
+        return seg.body_com(seg.compute(xyz)[0])
+
+    pelvis = com_lab - (0.10 * H) * up
+    residual = float("inf")
+    for _ in range(200):
+        err = com_lab - place(pelvis)
+        residual = float(np.max(np.abs(err)))
+        if residual < 1e-12:
+            break
+        pelvis = pelvis + err
+    if residual > 1e-9:
+        raise RuntimeError(f"synthetic gait: marker placement did not converge ({residual:.3g} m)")
+
+    # Loads: total M (g + z''), shared by a piecewise-linear transfer in double support.
+    load_first = start_ns + _LOAD_CLOCK_OFFSET_NS
+    n_loads = int((end_ns - load_first) * load_rate_hz // NS_PER_S) + 1
+    l_stamps = load_first + np.round(np.arange(n_loads) * (NS_PER_S / load_rate_hz)).astype(np.int64)
+    tl = (l_stamps - t0_ns) / NS_PER_S
+    *_, zdd = model.com(tl)
+    total = body_weight * (1.0 + zdd / gravity)
+    knots_t: list[float] = []
+    knots_v: list[float] = []   # share of the LEFT foot
+    for k in range(1, n + 1):
+        lead = side(k)
+        t_land, t_lift = hc_s[k - 1] - d_on, to_s[k] + d_off
+        share = [0.0, _RAMP_SHARE, 1.0 - _RAMP_SHARE, 1.0]
+        for knot, val in zip((t_land, t_land + ramp, t_lift - ramp, t_lift), share):
+            knots_t.append(knot)
+            knots_v.append(val if lead == "left" else 1.0 - val)
+    # before the first heel contact: the stance foot of single support 0 carries everything
+    share_left = np.interp(tl, knots_t, knots_v)
+    foot_load = {"left": total * share_left, "right": total * (1.0 - share_left)}
+    loads: dict[str, np.ndarray] = {}
+    for s_name in ("left", "right"):
+        # heel share: 1 at the foot's landing, 0 at its lift (linear through the contact)
+        ht: list[float] = []
+        hv: list[float] = []
+        s0, swings = model.feet[s_name]
+        contacts: list[tuple[float, float]] = []
+        prev_land = swings[0][0] - _STANCE_S   # the contact in progress when the recording starts
+        for t_lift, t_land, *_ in swings:
+            contacts.append((prev_land, t_lift))
+            prev_land = t_land
+        contacts.append((prev_land, prev_land + _STANCE_S))
+        for a, b in contacts:
+            ht += [a, b]
+            hv += [1.0, 0.0]
+        heel_share = np.interp(tl, ht, hv)
+        noise = rng.normal(0.0, noise_n, (2, len(tl))) if noise_n > 0 else np.zeros((2, len(tl)))
+        loads[f"/insole/{s_name}/heel"] = foot_load[s_name] * heel_share + noise[0]
+        loads[f"/insole/{s_name}/toe"] = foot_load[s_name] * (1.0 - heel_share) + noise[1]
+
+    # Events in the recording and the truth.
+    events: list[GaitEvent] = []
+    for k in range(1, n + 1):
+        events.append(GaitEvent(h_abs[k - 1], side(k), "heel_contact", "load"))
+        events.append(GaitEvent(o_abs[k], side(k - 1), "toe_off", "load"))
+    events.sort(key=lambda ev: ev.stamp_ns)
+
+    steps: list[SyntheticStepTruth] = []
+    for k in range(1, n + 1):
+        stance = side(k)
+        # the toe-off instant, then a 1 kHz grid over the double support [h, t]
+        grid = np.linspace(hc_s[k - 1], to_s[k], max(2, int(round((to_s[k] - hc_s[k - 1]) * 1000)) + 1))
+        times = np.concatenate([[to_s[k]], grid])
+        s_c, z_c, sd_c, zd_c, _, _ = model.com(times)
+        fs, flift, fsd, fliftd = model.foot(stance, times)
+        rel = lab(s_c, 0.0, z_c) - lab(fs, model.lateral[stance], ankle_h + flift)
+        rel_v = lab_vec(sd_c, 0.0, zd_c) - lab_vec(fsd, 0.0, fliftd)
+        x = rel @ e_vec
+        z = rel @ up
+        xdot = float(rel_v[0] @ e_vec)
+        l_bar = float(np.mean(np.sqrt(x[1:] ** 2 + z[1:] ** 2)))
+        w = float(pendulum.natural_frequency(l_bar, gravity))
+        xx = float(x[0])
+        steps.append(SyntheticStepTruth(
+            side=side(k - 1), stance=stance, toe_off_ns=o_abs[k], heel_contact_ns=h_abs[k - 1],
+            com_x=xx, com_xdot=xdot, omega=w,
+            energy=float(pendulum.orbital_energy(xx, xdot, w)),
+            margin=float(pendulum.capture_margin(xx, xdot, w)),
+            holds=bool(pendulum.condition_holds(xx, xdot, w)),
+            design_energy=float(E[k]), design_omega=omega))
+
+    info = {"placement_residual_m": residual, "max_leg_stretch": float(np.max(stretch)),
+            "min_com_speed": float(np.min(model.com(np.linspace(to_s[0], to_s[n] + _POST_S, 4000))[2]))}
+    return SyntheticGait(
+        marker_names=names, marker_stamps_ns=stamps, markers=xyz, load_stamps_ns=l_stamps,
+        loads=loads, events=events, steps=steps, com=com_lab, body_mass_kg=float(body_mass_kg),
+        height_m=H, progression_axis=direction, params=params, info=info)

@@ -1,0 +1,1 @@
+"""Developer tools (synthetic demo bag, ...); ROS-free."""
