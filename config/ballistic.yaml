@@ -12,7 +12,7 @@
       sex: male              # de Leva column: male | female
     filter:
       cutoff_hz: 10.0        # low-pass cut-off, as in the study (FIR, 10 Hz)
-      lag_s: 0.15            # half-length of the zero-phase FIR = fixed output lag (s)
+      lag_s: 0.14            # FIR half-length (s); output lag = lag_s + 1 frame (0.15 s at 100 Hz)
     gaps:
       max_interpolate_s: 0.1 # marker gaps up to this long are interpolated once closed (flagged)
     marker_rate_hz: 0.0      # 0 = detect from the stamps of the first frames

@@ -42,7 +42,7 @@ def test_streaming_equals_batch_filter(fs: float) -> None:
     assert [s.stamp_ns for s in out] == [f.stamp_ns for f in frames]
     chans = np.stack([est.channels(f) for f in frames])
     filled, interp = batch_fill_gaps(chans, int(np.floor(0.1 * fs + 1e-9)))
-    pos, vel = filter_batch(filled, LowpassDesign(fs, 10.0, 0.15))
+    pos, vel = filter_batch(filled, LowpassDesign(fs, 10.0, 0.14))
     lab = np.stack([s.lab for s in out])
     lab_vel = np.stack([s.lab_vel for s in out])
     rel_r = np.stack([s.rel_right for s in out])
@@ -61,9 +61,9 @@ def test_lag_and_rate_detection() -> None:
     for i, f in enumerate(frames):
         for s in est.add(f)[0]:
             emitted_at[s.stamp_ns] = i
-    assert est.lag_s == pytest.approx(0.16)  # K = 15 samples + 1 for the velocity FIR
+    assert est.lag_s == pytest.approx(0.15)  # K = 14 samples + 1 for the velocity FIR
     idx = {f.stamp_ns: i for i, f in enumerate(frames)}
-    assert all(emitted_at[s] - idx[s] == 16 for s in emitted_at if idx[s] >= 6)
+    assert all(emitted_at[s] - idx[s] == 15 for s in emitted_at if idx[s] >= 6)
 
 
 def test_dropped_frames_become_a_flagged_gap() -> None:
