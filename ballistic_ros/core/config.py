@@ -17,7 +17,9 @@ import yaml
 
 from .anthropometry import SegmentTable, make_table
 from .errors import ConfigError
+from . import regressions  # noqa: F401  (registers the marker-set regression functions)
 from .markerset import MarkerSet
+from .records import Foot
 
 _AXES = ("+x", "-x", "+y", "-y")
 _EVENT_SOURCES = ("load", "kinematic", "reference", "auto")
@@ -117,7 +119,7 @@ class Config:
         return self.body_mass_kg * self.gravity
 
     @property
-    def foot_sensors(self) -> dict[str, list[str]]:
+    def foot_sensors(self) -> dict[Foot, list[str]]:
         """Load topics per foot (their loads are summed)."""
         return {"left": list(self.topics["load_left"]), "right": list(self.topics["load_right"])}
 

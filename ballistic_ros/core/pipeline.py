@@ -13,7 +13,7 @@ import numpy as np
 
 from .com import ComEstimator, StanceTracker
 from .config import Config
-from .events import LoadEventDetector
+from .gait_events import GaitEventStage
 from .records import ComSample, GaitEvent, QualityIssue, SegmentFrame, Step
 from .segments import SegmentModel
 from .steps import StepChecker
@@ -30,12 +30,9 @@ class LabeledCom:
     com_xdot: float
 
 
-def make_event_stage(cfg: Config) -> LoadEventDetector:
-    """The load-event detector configured from cfg (thresholds relative to body weight)."""
-    ev = cfg.events
-    return LoadEventDetector(cfg.foot_sensors, cfg.body_weight_n, on_fraction=ev.on_fraction,
-                             off_fraction=ev.off_fraction, min_contact_s=ev.min_contact_s,
-                             min_swing_s=ev.min_swing_s, silence_s=ev.silence_s, baseline_s=ev.baseline_s)
+def make_event_stage(cfg: Config) -> GaitEventStage:
+    """The gait-event stage (load, kinematic, reference or auto, per events.source)."""
+    return GaitEventStage(cfg)
 
 
 class Pipeline:
@@ -54,26 +51,27 @@ class Pipeline:
     def add_markers(self, stamp_ns: int, xyz: np.ndarray) -> list[Record]:
         frame, issues = self.segments.frame(stamp_ns, xyz)
         out: list[Record] = [frame, *issues]
+        events, issues = self.events.add_landmarks(frame.stamp_ns, frame.joints)
+        out += issues
+        out += self._events(events)
         samples, issues = self.com.add(frame)
         out += issues
         return out + self._com(samples)
 
     def add_load(self, topic: str, stamp_ns: int, fz: float) -> list[Record]:
-        events, issues = self.events.add(topic, stamp_ns, fz)
+        events, issues = self.events.add_load(topic, stamp_ns, fz)
         return [*issues, *self._events(events)]
 
     def add_reference_event(self, event: GaitEvent) -> list[Record]:
-        """Reference events are recorded (and compared) but drive steps only with
-        events.source = reference."""
+        """Annotated events: recorded here; they drive steps only with events.source = reference."""
         self.reference_events.append(event)
-        if self.cfg.events.source == "reference":
-            return list(self._events([event]))
-        return []
+        events, issues = self.events.add_reference(event)
+        return [*issues, *self._events(events)]
 
     def flush(self) -> list[Record]:
         out: list[Record] = []
         events, issues = self.events.flush()
-        out += issues + self._events(events)
+        out += [*issues, *self._events(events)]
         samples, issues = self.com.flush()
         out += issues + self._com(samples)
         steps, issues = self.checker.flush()
@@ -84,7 +82,7 @@ class Pipeline:
         for s in samples:
             out.append(s)
             steps, issues = self.checker.add_com(s)
-            out += steps + issues
+            out += [*steps, *issues]
         return out
 
     def _events(self, events: list[GaitEvent]) -> list[Record]:
@@ -93,7 +91,7 @@ class Pipeline:
             out.append(e)
             self.stance.add_event(e)
             steps, issues = self.checker.add_event(e)
-            out += steps + issues
+            out += [*steps, *issues]
         return out
 
     def label(self, s: ComSample) -> LabeledCom:

@@ -1,0 +1,304 @@
+"""Heel contacts and toe-offs from marker kinematics alone (streaming, deterministic).
+
+Method: Zeni, Richards & Higginson (2008) "Two simple methods for determining gait events during
+treadmill and overground walking using kinematic data", Gait Posture 27:710-714 (coordinate-based
+algorithm): along the progression direction e,
+
+- heel contact at a local maximum of the heel's position relative to the pelvis, (heel - pelvis) . e;
+- toe-off at a local minimum of the toe's position relative to the pelvis, (toe - pelvis) . e.
+
+Here pelvis = mean of the two hip joint centres (Zeni used the sacrum marker; a rigid offset along e
+does not move the extrema), heel/toe = the ``heel_*``/``toe_*`` landmarks of the marker set.
+
+Documented choices
+- Input: landmark frames ``(stamp_ns, joints (10, 3))`` in records.JOINT_NAMES order (hip_l, knee_l,
+  ankle_l, heel_l, toe_l, hip_r, ...), e.g. SegmentFrame.joints. NaN = missing.
+- Progression direction e (horizontal unit vector): the ``progression_axis`` parameter when set;
+  otherwise the direction of the pelvis displacement over the trailing ``speed_window_s`` (1 s) when
+  the pelvis moves faster than ``min_walking_speed`` (0.3 m/s, overground); otherwise (treadmill,
+  standing) the facing direction, the mean heel->toe vector of both feet; otherwise the previous e.
+- An extremum counts when it is the extreme sample within +/- ``window_s`` (0.15 s; strictly greater
+  than the earlier samples, >= the later ones), every sample of that window is valid (no marker gap,
+  no missing frames, not cut by the start of the stream), the signal swings by >= ``min_excursion_m``
+  (0.03 m) within the window, and the heel is ahead of the pelvis (heel contact) / the toe behind it
+  (toe-off). The time is refined by parabolic interpolation through the extreme sample and its two
+  neighbours (vertex clipped to +/- half a frame).
+- Heel-contact refinement (``refine_heel_contact``, on by default): the heel's forward excursion peaks
+  while the foot is still descending (on the btkdata_pig trials 30-75 ms before the force-plate
+  contact), so, after Bonci et al. (2022) Front Bioeng Biotechnol 10:868928 (Zeni pre-detection,
+  then a heel-speed threshold, after Bruening & Ridge 2014), the contact is moved to the first instant
+  after the Zeni maximum (within window_s) at which the heel's 3-D speed falls below
+  ``heel_speed_fraction`` (0.5) x the walking speed (pelvis speed over the trailing speed_window_s),
+  linearly interpolated between frames. Skipped (plain Zeni time) when the pelvis moves slower than
+  min_walking_speed (treadmill: the stance foot moves with the belt) or no crossing is found.
+- Output order and lag: events come out in stamp order; a frame at t confirms the candidate at
+  t - window_s, so an event is emitted between window_s and 2 * window_s after its time (the latter
+  for refined heel contacts). ``watermark_ns``: no event emitted later will have a stamp <= it.
+- Stamps: a repeated stamp drops the frame (WARN once per episode); a stamp going backwards resets
+  the detector (WARN). flush() confirms nothing (as the load detector: live nodes never see the end of
+  a stream, so live and offline agree): held events are dropped and the detector resets.
+"""
+from __future__ import annotations
+
+import heapq
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ConfigError, InputError
+from .records import JOINT_NAMES, NS_PER_S, EventKind, Foot, GaitEvent, QualityIssue
+
+NODE = "gait_events"
+_HIP_L, _HIP_R = JOINT_NAMES.index("hip_l"), JOINT_NAMES.index("hip_r")
+_HEEL_L, _TOE_L = JOINT_NAMES.index("heel_l"), JOINT_NAMES.index("toe_l")
+_HEEL_R, _TOE_R = JOINT_NAMES.index("heel_r"), JOINT_NAMES.index("toe_r")
+#: Signal channels: (foot, kind, +1 for a maximum / -1 for a minimum, joint index, heel index).
+_CHANNELS: tuple[tuple[Foot, EventKind, float, int], ...] = (
+    ("left", "heel_contact", 1.0, _HEEL_L), ("left", "toe_off", -1.0, _TOE_L),
+    ("right", "heel_contact", 1.0, _HEEL_R), ("right", "toe_off", -1.0, _TOE_R))
+_AXES = {"+x": (1.0, 0.0), "-x": (-1.0, 0.0), "+y": (0.0, 1.0), "-y": (0.0, -1.0)}
+
+
+def _ns(seconds: float) -> int:
+    return int(round(seconds * NS_PER_S))
+
+
+@dataclass
+class _Frame:
+    stamp: int
+    signal: np.ndarray   # (4,) (landmark - pelvis) . e per channel, NaN when unknown
+    heels: np.ndarray    # (2, 3) heel_l, heel_r positions (lab, m)
+    speed: float         # walking speed (pelvis, m/s) at this frame, NaN when unknown
+
+
+class KinematicEventDetector:
+    """Streaming Zeni et al. (2008) gait-event detector on landmark frames (see module docstring)."""
+
+    node = NODE
+
+    def __init__(self, progression_axis: str | None = None, window_s: float = 0.15,
+                 min_excursion_m: float = 0.03, refine_heel_contact: bool = True,
+                 heel_speed_fraction: float = 0.5, min_walking_speed: float = 0.3,
+                 speed_window_s: float = 1.0) -> None:
+        if progression_axis and progression_axis not in _AXES:
+            raise ConfigError(f"progression_axis: expected one of {', '.join(_AXES)} or unset, "
+                              f"got {progression_axis!r}")
+        for key, value in (("window_s", window_s), ("speed_window_s", speed_window_s),
+                           ("heel_speed_fraction", heel_speed_fraction)):
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"kinematic events: {key} must be a finite number > 0, got {value}")
+        for key, value in (("min_excursion_m", min_excursion_m), ("min_walking_speed", min_walking_speed)):
+            if not (math.isfinite(value) and value >= 0):
+                raise ConfigError(f"kinematic events: {key} must be a finite number >= 0, got {value}")
+        self.fixed_axis = (np.array(_AXES[progression_axis] + (0.0,)) if progression_axis else None)
+        self.window_ns = _ns(window_s)
+        self.min_excursion_m = float(min_excursion_m)
+        self.refine_heel_contact = bool(refine_heel_contact)
+        self.heel_speed_fraction = float(heel_speed_fraction)
+        self.min_walking_speed = float(min_walking_speed)
+        self.speed_window_ns = _ns(speed_window_s)
+        self.reset()
+
+    @property
+    def lag_s(self) -> float:
+        """Upper bound of the delay between an event's time and its emission (s)."""
+        return 2 * self.window_ns / NS_PER_S
+
+    def reset(self) -> None:
+        """Forget every frame, candidate and held event."""
+        self._frames: deque[_Frame] = deque()
+        self._base = 0                 # absolute index of self._frames[0]
+        self._next = 0                 # absolute index of the next candidate to evaluate
+        self._start_ns: int | None = None
+        self._last_ns: int | None = None
+        self._pelvis: deque[tuple[int, np.ndarray]] = deque()
+        self._axis: np.ndarray | None = None
+        self._held: list[tuple[int, int, GaitEvent]] = []  # heap (stamp, seq, event)
+        self._seq = 0
+        self._open: set[str] = set()
+        #: No event emitted later will have a stamp <= watermark_ns (None: nothing known yet).
+        self.watermark_ns: int | None = None
+
+    # ------------------------------------------------------------------ input
+    def add(self, stamp_ns: int, joints: np.ndarray) -> tuple[list[GaitEvent], list[QualityIssue]]:
+        """One landmark frame (capture stamp ns, joints (10, 3) in JOINT_NAMES order, m)."""
+        j = np.asarray(joints, dtype=float)
+        if j.shape != (len(JOINT_NAMES), 3):
+            raise InputError(f"landmark frame must be ({len(JOINT_NAMES)}, 3) in JOINT_NAMES order, "
+                             f"got shape {j.shape}")
+        stamp = int(stamp_ns)
+        issues: list[QualityIssue] = []
+        if self._last_ns is not None and stamp < self._last_ns:
+            previous = self._last_ns
+            self.reset()
+            issues.append(QualityIssue(stamp, NODE, "WARN",
+                                       f"landmark stamps went backwards from {previous / NS_PER_S:.3f} s to "
+                                       f"{stamp / NS_PER_S:.3f} s: kinematic event detection restarted",
+                                       "kinematic:backwards"))
+        elif self._last_ns is not None and stamp == self._last_ns:
+            if "kinematic:duplicate" not in self._open:
+                self._open.add("kinematic:duplicate")
+                issues.append(QualityIssue(stamp, NODE, "WARN",
+                                           f"repeated landmark stamp {stamp / NS_PER_S:.3f} s: frame dropped",
+                                           "kinematic:duplicate"))
+            return [], issues
+        self._open.discard("kinematic:duplicate")
+        self._last_ns = stamp
+        if self._start_ns is None:
+            self._start_ns = stamp
+        self._frames.append(self._make_frame(stamp, j))
+        events = self._advance(stamp)
+        return events, issues
+
+    def flush(self) -> tuple[list[GaitEvent], list[QualityIssue]]:
+        """End of stream: nothing more is confirmed (held events dropped); the detector resets."""
+        self.reset()
+        return [], []
+
+    # ------------------------------------------------------------------ per frame
+    def _direction(self, stamp: int, pelvis: np.ndarray, joints: np.ndarray) -> tuple[np.ndarray | None, float]:
+        """(progression unit vector or None, walking speed m/s or NaN) at this frame."""
+        speed = math.nan
+        if np.all(np.isfinite(pelvis)):
+            self._pelvis.append((stamp, pelvis))
+        while self._pelvis and stamp - self._pelvis[0][0] > self.speed_window_ns:
+            self._pelvis.popleft()
+        moving: np.ndarray | None = None
+        if len(self._pelvis) >= 2:
+            t0, p0 = self._pelvis[0]
+            t1, p1 = self._pelvis[-1]
+            if t1 - t0 >= self.speed_window_ns // 3:
+                v = (p1[:2] - p0[:2]) / ((t1 - t0) / NS_PER_S)
+                speed = float(np.hypot(v[0], v[1]))
+                if speed >= max(self.min_walking_speed, 1e-6):
+                    moving = np.array([v[0] / speed, v[1] / speed, 0.0])
+        if self.fixed_axis is not None:
+            return self.fixed_axis, speed
+        if moving is not None:
+            self._axis = moving
+        else:
+            feet = [joints[t, :2] - joints[h, :2] for h, t in ((_HEEL_L, _TOE_L), (_HEEL_R, _TOE_R))]
+            feet = [f for f in feet if np.all(np.isfinite(f))]
+            if feet:
+                f = np.mean(feet, axis=0)
+                n = float(np.hypot(f[0], f[1]))
+                if n > 0.05:
+                    self._axis = np.array([f[0] / n, f[1] / n, 0.0])
+        return self._axis, speed
+
+    def _make_frame(self, stamp: int, joints: np.ndarray) -> _Frame:
+        pelvis = 0.5 * (joints[_HIP_L] + joints[_HIP_R])
+        axis, speed = self._direction(stamp, pelvis, joints)
+        signal = np.full(4, np.nan)
+        if axis is not None and np.all(np.isfinite(pelvis)):
+            for i, (_, _, _, idx) in enumerate(_CHANNELS):
+                signal[i] = float((joints[idx] - pelvis) @ axis)
+        heels = np.stack([joints[_HEEL_L], joints[_HEEL_R]])
+        return _Frame(stamp, signal, heels, speed)
+
+    # ------------------------------------------------------------------ candidates
+    def _frame(self, index: int) -> _Frame:
+        return self._frames[index - self._base]
+
+    def _advance(self, newest: int) -> list[GaitEvent]:
+        end = self._base + len(self._frames)
+        while self._next < end and self._frame(self._next).stamp + self.window_ns <= newest:
+            c = self._next
+            self._evaluate(c)
+            self.watermark_ns = self._frame(c).stamp
+            self._next += 1
+        # Keep the frames the next candidate's window needs (and one more for speeds).
+        if self._next < end:
+            keep_from = self._frame(self._next).stamp - self.window_ns
+            while len(self._frames) > 2 and self._frames[1].stamp < keep_from:
+                self._frames.popleft()
+                self._base += 1
+        out: list[GaitEvent] = []
+        while self._held and self.watermark_ns is not None and self._held[0][0] <= self.watermark_ns:
+            out.append(heapq.heappop(self._held)[2])
+        return out
+
+    def _evaluate(self, c: int) -> None:
+        assert self._start_ns is not None
+        fc = self._frame(c)
+        t_c = fc.stamp
+        if t_c - self.window_ns < self._start_ns:
+            return  # window cut by the start of the stream
+        lo = c
+        while lo - 1 >= self._base and self._frame(lo - 1).stamp >= t_c - self.window_ns:
+            lo -= 1
+        hi = c
+        end = self._base + len(self._frames)
+        while hi + 1 < end and self._frame(hi + 1).stamp <= t_c + self.window_ns:
+            hi += 1
+        if c - lo < 1 or hi - c < 1:
+            return
+        frames = [self._frame(i) for i in range(lo, hi + 1)]
+        stamps = np.array([f.stamp for f in frames], dtype=np.int64)
+        if np.any(np.diff(stamps) > self.window_ns // 2):
+            return  # frames missing inside the window
+        values = np.stack([f.signal for f in frames])  # (n, 4)
+        k = c - lo
+        for ch, (foot, kind, sign, _) in enumerate(_CHANNELS):
+            y = sign * values[:, ch]
+            if not np.all(np.isfinite(y)):
+                continue
+            yc = y[k]
+            if not (yc > np.max(y[:k]) and yc >= np.max(y[k + 1:])):
+                continue
+            if yc - np.min(y) < self.min_excursion_m or yc <= 0.0:
+                continue  # too small a swing, or heel not ahead / toe not behind the pelvis
+            t = self._parabolic(stamps[k - 1:k + 2], y[k - 1:k + 2])
+            if kind == "heel_contact" and self.refine_heel_contact:
+                t = self._refine_contact(frames, k, 0 if foot == "left" else 1, t)
+            event = GaitEvent(int(round(t)), foot, kind, "kinematic")
+            heapq.heappush(self._held, (event.stamp_ns, self._seq, event))
+            self._seq += 1
+
+    @staticmethod
+    def _parabolic(t: np.ndarray, y: np.ndarray) -> float:
+        """Vertex time (ns, float) of the parabola through 3 samples, within half a frame."""
+        y0, y1, y2 = (float(v) for v in y)
+        t0, t1, t2 = (float(v) for v in t)
+        denom = y0 - 2.0 * y1 + y2
+        if denom >= 0:  # flat or not a maximum: keep the sample time
+            return t1
+        delta = 0.5 * (y0 - y2) / denom  # in units of the (mean) frame spacing
+        delta = min(0.5, max(-0.5, delta))
+        step = (t2 - t1) if delta > 0 else (t1 - t0)
+        return t1 + delta * step
+
+    def _refine_contact(self, frames: list[_Frame], k: int, side: int, t_zeni: float) -> float:
+        """First heel-speed crossing below fraction x walking speed after the Zeni maximum."""
+        walking = frames[k].speed
+        if not (math.isfinite(walking) and walking >= max(self.min_walking_speed, 1e-6)):
+            return t_zeni
+        threshold = self.heel_speed_fraction * walking
+        previous: tuple[float, float] | None = None
+        for i in range(k, len(frames) - 1):
+            a, b = frames[i - 1], frames[i + 1]
+            dt = (b.stamp - a.stamp) / NS_PER_S
+            speed = float(np.linalg.norm(b.heels[side] - a.heels[side]) / dt)
+            if not math.isfinite(speed):
+                return t_zeni
+            if speed <= threshold:
+                if previous is None:
+                    return t_zeni  # already slow at the Zeni maximum
+                t_prev, s_prev = previous
+                frac = (s_prev - threshold) / (s_prev - speed) if s_prev != speed else 1.0
+                t = t_prev + frac * (frames[i].stamp - t_prev)
+                return max(t, t_zeni)
+            previous = (float(frames[i].stamp), speed)
+        return t_zeni
+
+
+def detect_kinematic_batch(stamps_ns: np.ndarray, joints: np.ndarray, **kwargs: object) -> list[GaitEvent]:
+    """Drive a KinematicEventDetector (same keywords) over (T,) stamps and (T, 10, 3) joints."""
+    det = KinematicEventDetector(**kwargs)  # type: ignore[arg-type]
+    out: list[GaitEvent] = []
+    for stamp, j in zip(np.asarray(stamps_ns, dtype=np.int64), np.asarray(joints, dtype=float)):
+        events, _ = det.add(int(stamp), j)
+        out.extend(events)
+    return out
