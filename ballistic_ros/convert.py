@@ -1,0 +1,1030 @@
+"""``ballistic-convert``: offline conversion of recorded bags (contract "Offline conversion").
+
+Usage::
+
+    ballistic-convert BAG [BAG ...] -o OUT [--params FILE] [--jobs N] [--storage mcap|sqlite3]
+                      [--with-inputs] [--force] [--quiet]
+
+(also ``python -m ballistic_ros.convert``). No ROS runtime is needed: nothing here imports rclpy. The bag is
+read with rosbags (:mod:`ballistic_ros.bagio`), the input messages are decoded with the numpy bulk decoders
+(:mod:`ballistic_ros.bulk`), fed in bag order to the one core :class:`~ballistic_ros.core.pipeline.Pipeline`
+the live nodes run, and every record the pipeline emits is written out as it comes (streaming: memory is
+bounded by the pipeline's fixed lag, not by the bag length). There is no science in this module.
+
+One BAG writes into OUT:
+
+- ``steps.csv``: ``step,side,stance,toe_off_time,com_x,com_xdot,omega,energy,margin,holds``, the
+  ``Step.values()`` strings, i.e. exactly the KeyValues of ``/ballistic/steps``.
+- ``events.csv``: ``time,foot,kind,source`` of every gait event the pipeline emits (what
+  ``/ballistic/gait_events`` carries; reference events are listed only when they drive the steps,
+  ``events.source: reference``).
+- ``com.csv``: ``time,stance,com_x,com_xdot,lab_x,lab_y,lab_z`` then ``lab_vx,lab_vy,lab_vz`` (lab COM
+  velocity), ``left_x .. left_vz`` and ``right_x .. right_vz`` (COM minus the left/right ankle and its
+  velocity, lab axes), ``interpolated`` (``true`` when the sample lies in a bridged marker gap) and
+  ``quality``: empty, or ``;``-joined notes: ``com_invalid`` (no valid COM at that frame),
+  ``missing:A+B`` (markers missing in that frame), ``load_gap:<topic>`` (no sample on that load topic for
+  longer than ``events.silence_s`` around that time). One row per COM sample (``/ballistic/com``).
+- ``quality.csv``: ``time,node,level,message``: every data-quality problem (what ``/ballistic/warnings``
+  carries besides failing steps) plus the converter's own notes (configured topics absent from the bag,
+  skipped malformed messages, approximated segments).
+- ``derived/``: a rosbag2 bag (``--storage``, default mcap) with every output topic of the live nodes
+  (``/ballistic/segments``, ``/ballistic/joints``, ``/ballistic/com``, ``/ballistic/gait_events``,
+  ``/ballistic/steps``, ``/ballistic/warnings``; names from ``topics.*``), the bytes made by the same
+  encoders the nodes publish with (:mod:`ballistic_ros.wire`), log time = header stamp. With
+  ``--with-inputs`` every topic of the input bag is copied too, byte for byte, with its type and offered
+  QoS (types the converter does not know included, using the definitions stored in the bag).
+- ``phase_portrait.png``: ωx against ẋ, energy contours every 0.1 J/kg, the boundary ẋ = −ωx, each
+  toe-off state marked by the foot leaving the ground and coloured by whether the condition holds.
+
+Several BAGs write ``OUT/<bag name>/...`` each (name: the bag directory's name, or the file name without
+``.mcap``/``.db3``; a repeated name gets ``-2``, ``-3``...), plus ``OUT/summary.csv`` (``bag, status, steps,
+violations, energy_mean, energy_sd, omega_mean, quality_issues, error``; status ``ok`` or ``failed``;
+energy_sd is the sample SD, empty below two steps) and ``OUT/phase_portrait.png`` over all bags.
+``--jobs N`` converts N bags at a time in worker processes. A bag that fails leaves no directory, is marked
+``failed`` with its reason in the summary and on stderr (one line per failed bag), and the exit status is 2.
+
+Parameters: ``--params FILE`` (ROS 2 params-file YAML, overlaying the packaged defaults) for every bag.
+Without it, each bag uses the params file beside it if there is one: ``<bag dir>.yaml`` for a bag
+directory (``bags/demo`` -> ``bags/demo.yaml``, what ``ballistic-import`` and the demo-bag maker write), or
+the file name with ``.yaml`` for a single ``.mcap``/``.db3``; otherwise only the defaults (which lack the
+subject's mass and height, so that fails with a message saying so).
+
+Required topics: the markers topic (``topics.markers``, of the type ``topics.markers_type`` names); with
+``events.source: load`` (the default) at least one load topic (``geometry_msgs/msg/WrenchStamped``) per
+foot (``topics.load_left``/``load_right``; ``auto`` and ``kinematic`` need none); with
+``events.source: reference`` the reference-events topic. A configured load topic that is absent is
+reported in quality.csv (the pipeline treats that sensor as silent).
+
+Failure behaviour: everything is written into a temporary directory beside OUT (same file system) and
+renamed to OUT only when complete. An existing OUT is never touched unless ``--force``; with ``--force`` it
+is replaced only after the new output is complete. On failure: no OUT (an existing one untouched), one line
+``ballistic-convert: <reason>`` on stderr, exit status 1. Exit status: 0 success, 1 failure (nothing
+written; also bad command-line arguments), 2 several bags of which some (not all) failed.
+
+Progress: a progress line on stderr (tqdm when installed) while converting, unless ``--quiet`` or stderr is
+not a terminal. On success a one-line summary per bag goes to stdout (not with ``--quiet``).
+
+Library use (tests, the demo): :func:`convert_steps` (the steps of a bag), :func:`iter_records` (every
+record, streaming), :func:`convert_bag` (one bag's outputs into a directory).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import os
+import shutil
+import sys
+import tempfile
+import time
+import warnings
+from collections import defaultdict, deque
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any, NoReturn
+
+import numpy as np
+
+from ballistic_ros import bagio, bulk, wire
+from ballistic_ros.core import pendulum
+from ballistic_ros.core.config import Config, load_config
+from ballistic_ros.core.errors import BagError, BallisticError, ConfigError, InputError
+from ballistic_ros.core.pipeline import Pipeline, Record
+from ballistic_ros.core.records import (
+    ComSample,
+    GaitEvent,
+    QualityIssue,
+    SegmentFrame,
+    Step,
+    format_time_ns,
+    format_value,
+)
+
+__all__ = [
+    'COM_HEADER',
+    'EVENTS_HEADER',
+    'QUALITY_HEADER',
+    'STEPS_HEADER',
+    'SUMMARY_HEADER',
+    'BagPlan',
+    'BagSummary',
+    'convert_bag',
+    'convert_steps',
+    'iter_records',
+    'load_bag_config',
+    'main',
+    'params_beside',
+    'plan_bag',
+    'plot_phase_portrait',
+]
+
+PROG = 'ballistic-convert'
+NODE = 'convert'  # QualityIssue.node of the converter's own notes
+
+STEPS_HEADER: tuple[str, ...] = ('step', 'side', 'stance', 'toe_off_time', 'com_x', 'com_xdot', 'omega',
+                                 'energy', 'margin', 'holds')
+EVENTS_HEADER: tuple[str, ...] = ('time', 'foot', 'kind', 'source')
+COM_HEADER: tuple[str, ...] = (
+    'time', 'stance', 'com_x', 'com_xdot', 'lab_x', 'lab_y', 'lab_z', 'lab_vx', 'lab_vy', 'lab_vz',
+    'left_x', 'left_y', 'left_z', 'left_vx', 'left_vy', 'left_vz',
+    'right_x', 'right_y', 'right_z', 'right_vx', 'right_vy', 'right_vz', 'interpolated', 'quality')
+QUALITY_HEADER: tuple[str, ...] = ('time', 'node', 'level', 'message')
+SUMMARY_HEADER: tuple[str, ...] = ('bag', 'status', 'steps', 'violations', 'energy_mean', 'energy_sd',
+                                   'omega_mean', 'quality_issues', 'error')
+
+#: Messages decoded together (bulk decoding works per chunk; memory is a few MB).
+CHUNK_MESSAGES = 8192
+
+_MARKERS, _LOAD, _REFERENCE = 0, 1, 2
+_MALFORMED = -1
+_MARKER_TYPES = {'pointcloud2': wire.POINTCLOUD2, 'marker_array': wire.MARKER_ARRAY}
+_BAG_SUFFIXES = ('.mcap', '.db3')
+
+
+class ConvertError(BallisticError):
+    """A conversion cannot be done (output directory, arguments)."""
+
+
+def _one_line(text: object) -> str:
+    return ' '.join(str(text).split())
+
+
+#: What rosbags' low-level messages mean for a user (appended to the one-line error).
+_HINTS = (
+    ('File end magic is invalid', 'truncated or corrupt mcap: no footer/summary, e.g. a recording that was '
+                                  'cut off; `mcap recover` can rebuild it'),
+    ('Invalid MCAP', 'corrupt mcap'),
+    ('database disk image is malformed', 'truncated or corrupt .db3'),
+    ('file is not a database', 'not an sqlite3 database'),
+    ('seems to be empty', 'empty storage file'),
+)
+
+
+def _explain(err: BaseException) -> str:
+    """One line for a failure, with a plain-words hint for rosbags' own messages."""
+    text = _one_line(err)
+    for needle, hint in _HINTS:
+        if needle in text:
+            return f'{text} ({hint})'
+    return text
+
+
+# ================================================================================================ plan
+def params_beside(bag: str | os.PathLike[str]) -> Path:
+    """The params file the converter looks for beside a bag: ``<dir>.yaml`` for a bag directory,
+    ``<file without .mcap/.db3>.yaml`` for a single-file bag."""
+    p = Path(bag)
+    if p.suffix in _BAG_SUFFIXES and not p.is_dir():
+        return p.with_suffix('.yaml')
+    p = Path(os.path.normpath(p))
+    return p.parent / f'{p.name}.yaml'
+
+
+def load_bag_config(bag: str | os.PathLike[str], params: str | os.PathLike[str] | None = None) -> Config:
+    """The Config for a bag: ``params`` if given, else the params file beside the bag if it exists, over
+    the packaged defaults. ConfigError (saying which file was used) when it is incomplete or invalid."""
+    files = [Path(params)] if params is not None else []
+    if params is None and params_beside(bag).is_file():
+        files = [params_beside(bag)]
+    try:
+        return load_config(files)
+    except ConfigError as err:
+        if files:
+            if str(files[0]) in str(err):
+                raise
+            raise ConfigError(f'{_one_line(err)} (params file {files[0]})') from None
+        raise ConfigError(f'{_one_line(err)} (no params file: give --params FILE or put one at '
+                          f'{params_beside(bag)})') from None
+
+
+@dataclass(frozen=True)
+class BagPlan:
+    """What to read from a bag and how (checked against the config)."""
+    bag: Path
+    topics: dict[str, str]                       # every topic of the bag -> type
+    kinds: dict[str, int]                        # topics fed to the pipeline -> _MARKERS/_LOAD/_REFERENCE
+    markers_type: str                            # wire.POINTCLOUD2 or wire.MARKER_ARRAY
+    counts: dict[str, int]                       # messages per topic (bag metadata)
+    qos: dict[str, Any]                          # offered QoS (first profile) per topic, if recorded
+    start_ns: int = 0                            # first log time in the bag
+    notes: list[str] = field(default_factory=list)  # converter notes for quality.csv
+
+    @property
+    def read_count(self) -> int:
+        """Messages on the topics fed to the pipeline."""
+        return sum(self.counts.get(t, 0) for t in self.kinds)
+
+
+def _bag_connections(bag: Path) -> tuple[dict[str, int], dict[str, Any], int]:
+    """Message count and first offered QoS profile per topic, and the first log time (bag metadata)."""
+    from rosbags.rosbag2 import Reader
+
+    counts: dict[str, int] = defaultdict(int)
+    qos: dict[str, Any] = {}
+    start = 0
+    try:
+        with Reader(bag) as reader:
+            start = int(reader.start_time) if reader.message_count else 0
+            for conn in reader.connections:
+                counts[conn.topic] += int(conn.msgcount)
+                profiles = getattr(conn.ext, 'offered_qos_profiles', None) or []
+                if profiles and conn.topic not in qos:
+                    qos[conn.topic] = profiles[0]
+    except Exception as err:  # bag_topics() opened it a moment ago; anything here is corruption
+        raise BagError(f'{bag}: cannot open bag: {_one_line(err)}') from err
+    return dict(counts), qos, start
+
+
+def plan_bag(bag: str | os.PathLike[str], cfg: Config) -> BagPlan:
+    """Open a bag's metadata and check it has what the config needs (BagError naming what is wrong)."""
+    path = Path(bag)
+    topics = bagio.bag_topics(path)      # BagError: not a bag, cannot open (truncated, corrupt)
+    counts, qos, start = _bag_connections(path)
+    t = cfg.topics
+    kinds: dict[str, int] = {}
+    notes: list[str] = []
+    problems: list[str] = []
+    markers = str(t['markers'])
+    markers_type = _MARKER_TYPES[str(t['markers_type'])]
+    if markers not in topics:
+        problems.append(f'markers topic {markers} ({markers_type})')
+    elif topics[markers] != markers_type:
+        raise BagError(f'{path}: topic {markers} has type {topics[markers]}, expected {markers_type} '
+                       f"(topics.markers_type: {t['markers_type']})")
+    else:
+        kinds[markers] = _MARKERS
+    source = cfg.events.source
+    loads_needed = source == 'load'  # auto: kinematic events where there are no loads
+    for foot, names in cfg.foot_sensors.items():
+        present = [n for n in names if n in topics]
+        for n in present:
+            if topics[n] != wire.WRENCH_STAMPED:
+                raise BagError(f'{path}: load topic {n} has type {topics[n]}, expected {wire.WRENCH_STAMPED}')
+            kinds[n] = _LOAD
+        absent = [n for n in names if n not in topics]
+        if not present and loads_needed:
+            problems.append(f'a load topic for the {foot} foot ({" or ".join(names)}; '
+                            f'topics.load_{foot})')
+        elif absent and present:
+            notes.append(f'load topic(s) {", ".join(absent)} of the {foot} foot not in the bag: '
+                         f'its load is the sum of {", ".join(present)} only')
+    ref = str(t.get('reference_events') or '')
+    if ref and ref in topics:
+        if topics[ref] == wire.DIAGNOSTIC_ARRAY:
+            kinds[ref] = _REFERENCE
+        elif source == 'reference':
+            raise BagError(f'{path}: topic {ref} has type {topics[ref]}, expected {wire.DIAGNOSTIC_ARRAY}')
+        else:
+            notes.append(f'reference events topic {ref} has type {topics[ref]}, not '
+                         f'{wire.DIAGNOSTIC_ARRAY}: ignored')
+    elif source == 'reference':
+        problems.append(f'reference events topic {ref or "(topics.reference_events unset)"} '
+                        f'(events.source: reference)')
+    if problems:
+        have = sorted(topics)
+        listed = ', '.join(have[:8]) + (f' and {len(have) - 8} more' if len(have) > 8 else '')
+        raise BagError(f'{path}: missing required topic(s): {"; ".join(problems)} '
+                       f'(the bag has: {listed or "no topics"})')
+    for topic in kinds:
+        if counts.get(topic, 0) == 0:
+            notes.append(f'topic {topic} has no messages')
+    return BagPlan(path, dict(topics), kinds, markers_type, counts, qos, start, notes)
+
+
+# ============================================================================================ streaming
+class Progress:
+    """Progress reporting interface: ``start(total)`` once, then ``advance(n)`` messages at a time."""
+
+    def start(self, total: int) -> None:
+        """The number of messages the conversion reads."""
+
+    def advance(self, n: int) -> None:
+        """n more messages read."""
+
+
+CopyFn = Callable[[str, str, int, bytes], None]
+
+
+class _Feeder:
+    """Reads a bag in log-time order, bulk-decodes chunks and drives a Pipeline."""
+
+    def __init__(self, plan: BagPlan, cfg: Config, pipe: Pipeline,
+                 tap: Callable[[list[str], list[int], list[int]], None] | None = None) -> None:
+        self.plan = plan
+        self.cfg = cfg
+        self.pipe = pipe
+        self.tap = tap  # sees (topics, codes, stamps) of every decoded chunk
+        self.malformed: dict[str, int] = defaultdict(int)
+        self.frames_ok = 0
+
+    def _malformed(self, topic: str, stamp_ns: int, reason: str) -> list[Record]:
+        self.malformed[topic] += 1
+        if self.malformed[topic] > 1:
+            return []
+        node = {_MARKERS: 'marker_ingest', _LOAD: 'gait_events'}.get(self.plan.kinds[topic], 'checker')
+        return [QualityIssue(stamp_ns, node, 'WARN',
+                             f'malformed message on {topic} (log time {format_time_ns(stamp_ns)} s): '
+                             f'{_one_line(reason)}; skipped', key=f'malformed:{topic}')]
+
+    def run(self, copy: CopyFn | None = None, progress: Progress | None = None) -> Iterator[list[Record]]:
+        """Yield the non-empty record lists in emission order, ending with the flush."""
+        kinds = self.plan.kinds
+        topics = None if copy is not None else list(kinds)
+        batch_topics: list[str] = []
+        batch_raw: list[bytes] = []
+        batch_log: list[int] = []
+        done = 0
+        last_log = self.plan.start_ns
+        if topics == []:
+            return
+        for topic, msgtype, log_ns, raw in bagio.iter_raw(self.plan.bag, topics):
+            last_log = log_ns
+            if copy is not None:
+                copy(topic, msgtype, log_ns, raw)
+            done += 1
+            if topic in kinds:
+                batch_topics.append(topic)
+                batch_raw.append(raw)
+                batch_log.append(log_ns)
+                if len(batch_topics) >= CHUNK_MESSAGES:
+                    yield from self._process(batch_topics, batch_raw, batch_log)
+                    batch_topics, batch_raw, batch_log = [], [], []
+                    if progress is not None:
+                        progress.advance(done)
+                        done = 0
+        if batch_topics:
+            yield from self._process(batch_topics, batch_raw, batch_log)
+        if progress is not None:
+            progress.advance(done)
+        tail: list[Record] = []
+        for topic, n in self.malformed.items():
+            if n > 1:
+                tail.append(QualityIssue(last_log, NODE, 'WARN',
+                                         f'{n} malformed messages on {topic} skipped in total'))
+        out = tail + self.pipe.flush()
+        if out:
+            yield out
+
+    def _decode(self, topics: list[str], raws: list[bytes], logs: list[int]) -> tuple[
+            list[int], list[int], list[Any]]:
+        """Per message: code (_MARKERS/_LOAD/_REFERENCE/_MALFORMED), stamp (ns), value."""
+        n = len(topics)
+        codes = [0] * n
+        stamps = [0] * n
+        values: list[Any] = [None] * n
+        groups: dict[str, list[int]] = defaultdict(list)
+        for i, topic in enumerate(topics):
+            groups[topic].append(i)
+        kinds = self.plan.kinds
+        for topic, idx in groups.items():
+            kind = kinds[topic]
+            raws_t = [raws[i] for i in idx]
+            if kind == _LOAD:
+                st, fz, bad = bulk.wrench_fz_many(raws_t)
+                for i, s, v in zip(idx, st.tolist(), fz.tolist()):
+                    codes[i], stamps[i], values[i] = _LOAD, s, v
+                for j, reason in bad:
+                    codes[idx[j]], stamps[idx[j]], values[idx[j]] = _MALFORMED, logs[idx[j]], reason
+            elif kind == _MARKERS and self.plan.markers_type == wire.POINTCLOUD2:
+                st, xyz, bad = bulk.pointcloud_xyz_many(raws_t)
+                for i, s, v in zip(idx, st.tolist(), xyz):
+                    codes[i], stamps[i], values[i] = _MARKERS, s, v
+                for j, reason in bad:
+                    codes[idx[j]], stamps[idx[j]], values[idx[j]] = _MALFORMED, logs[idx[j]], reason
+            else:
+                names = tuple(self.cfg.markers.markers)
+                for i in idx:
+                    try:
+                        if kind == _MARKERS:
+                            s, pts = wire.decode_marker_array(raws[i], names)
+                            codes[i], stamps[i], values[i] = _MARKERS, s, pts
+                        else:
+                            ev = wire.decode_event(raws[i])
+                            codes[i], stamps[i], values[i] = _REFERENCE, ev.stamp_ns, ev
+                    except InputError as err:
+                        codes[i], stamps[i], values[i] = _MALFORMED, logs[i], str(err)
+        return codes, stamps, values
+
+    def _process(self, topics: list[str], raws: list[bytes], logs: list[int]) -> Iterator[list[Record]]:
+        codes, stamps, values = self._decode(topics, raws, logs)
+        if self.tap is not None:
+            self.tap(topics, codes, stamps)
+        pipe = self.pipe
+        add_load, add_markers = pipe.add_load, pipe.add_markers
+        for i, code in enumerate(codes):
+            if code == _LOAD:
+                out = add_load(topics[i], stamps[i], values[i])
+            elif code == _MARKERS:
+                try:
+                    out = add_markers(stamps[i], values[i])
+                except InputError as err:
+                    if not self.frames_ok:  # the very first frame: the bag does not fit the marker set
+                        raise BagError(f'{self.plan.bag}: {topics[i]}: {_one_line(err)} (wrong marker set? '
+                                       f'see marker_set / markers.names)') from None
+                    out = self._malformed(topics[i], logs[i], str(err))
+                else:
+                    self.frames_ok += 1
+            elif code == _REFERENCE:
+                out = pipe.add_reference_event(values[i])
+            else:
+                out = self._malformed(topics[i], stamps[i], values[i])
+            if out:
+                yield out
+
+
+def iter_records(bag: str | os.PathLike[str], cfg: Config, pipe: Pipeline | None = None) -> Iterator[Record]:
+    """Every record the converter's Pipeline emits for a bag, in emission order (streaming)."""
+    plan = plan_bag(bag, cfg)
+    feeder = _Feeder(plan, cfg, pipe or Pipeline(cfg))
+    for recs in feeder.run():
+        yield from recs
+
+
+def convert_steps(bag: str | os.PathLike[str], cfg: Config | None = None) -> list[Step]:
+    """The steps ``ballistic-convert`` computes for a bag (the rows of its steps.csv). Without cfg, the
+    config the converter would use (the params file beside the bag)."""
+    cfg = cfg if cfg is not None else load_bag_config(bag)
+    return [r for r in iter_records(bag, cfg) if isinstance(r, Step)]
+
+
+# =============================================================================================== outputs
+def _b(v: bool) -> str:
+    return 'true' if v else 'false'
+
+
+class _LoadGaps:
+    """Intervals without samples on each load topic (for com.csv's quality column); bounded memory."""
+
+    def __init__(self, topics: Sequence[str], silence_ns: int) -> None:
+        self.silence_ns = silence_ns
+        self.last: dict[str, int | None] = {t: None for t in topics}
+        self.gaps: dict[str, deque[tuple[int, int]]] = {t: deque() for t in topics}
+        self.first: int | None = None
+
+    def chunk(self, topics: list[str], codes: list[int], stamps: list[int]) -> None:
+        """Feeder tap: the stamps of a decoded chunk's load messages."""
+        for topic, code, stamp in zip(topics, codes, stamps):
+            if code == _LOAD:
+                self.sample(topic, stamp)
+
+    def sample(self, topic: str, stamp_ns: int) -> None:
+        last = self.last[topic]
+        if self.first is None:
+            self.first = stamp_ns
+        if last is not None and stamp_ns - last > self.silence_ns:
+            self.gaps[topic].append((last, stamp_ns))
+        elif last is None and self.first is not None and stamp_ns - self.first > self.silence_ns:
+            self.gaps[topic].append((self.first, stamp_ns))
+        self.last[topic] = stamp_ns
+
+    def at(self, stamp_ns: int, newest_ns: int) -> list[str]:
+        """Topics silent at stamp_ns (gap longer than silence_s around it), given data seen up to newest_ns."""
+        out = []
+        for topic, gaps in self.gaps.items():
+            while gaps and gaps[0][1] < stamp_ns:
+                gaps.popleft()
+            if gaps and gaps[0][0] < stamp_ns:
+                out.append(topic)
+                continue
+            last = self.last[topic]
+            ref = last if last is not None else self.first
+            if ref is not None and newest_ns - ref > self.silence_ns and stamp_ns > ref:
+                out.append(topic)
+        return out
+
+
+@dataclass
+class BagSummary:
+    """What one bag's conversion produced (the summary.csv row)."""
+    bag: str
+    status: str = 'ok'
+    steps: list[Step] = field(default_factory=list)
+    quality_issues: int = 0
+    error: str = ''
+    messages: int = 0
+    seconds: float = 0.0
+
+    @property
+    def violations(self) -> int:
+        return sum(1 for s in self.steps if not s.holds)
+
+    def row(self) -> list[str]:
+        e = np.array([s.energy for s in self.steps], dtype=float)
+        w = np.array([s.omega for s in self.steps], dtype=float)
+        ok = self.status == 'ok'
+        return [self.bag, self.status, str(len(self.steps)) if ok else '', str(self.violations) if ok else '',
+                format_value(e.mean()) if len(e) else '',
+                format_value(e.std(ddof=1)) if len(e) >= 2 else '',
+                format_value(w.mean()) if len(w) else '',
+                str(self.quality_issues) if ok else '', self.error]
+
+    def line(self) -> str:
+        if self.status != 'ok':
+            return f'{self.bag}: failed: {self.error}'
+        return (f'{self.bag}: {len(self.steps)} steps, {self.violations} fail the condition, '
+                f'{self.quality_issues} data-quality issues ({self.messages} messages in {self.seconds:.1f} s)')
+
+
+class _Sink:
+    """Writes one bag's records: CSVs, the derived bag; keeps the (few) steps."""
+
+    def __init__(self, out_dir: Path, cfg: Config, plan: BagPlan, pipe: Pipeline,
+                 writer: bagio.BagWriter) -> None:
+        self.cfg = cfg
+        self.pipe = pipe
+        self.writer = writer
+        self.subject = cfg.subject_id
+        t = cfg.topics
+        self.t_segments, self.t_joints, self.t_com = str(t['segments']), str(t['joints']), str(t['com'])
+        self.t_events, self.t_steps, self.t_warnings = str(t['gait_events']), str(t['steps']), str(t['warnings'])
+        for name, typ, qos in ((self.t_segments, wire.POSE_ARRAY, 'reliable'),
+                               (self.t_joints, wire.POSE_ARRAY, 'reliable'),
+                               (self.t_com, wire.JOINT_STATE, 'reliable'),
+                               (self.t_events, wire.DIAGNOSTIC_ARRAY, 'reliable'),
+                               (self.t_steps, wire.DIAGNOSTIC_ARRAY, 'reliable'),
+                               (self.t_warnings, wire.DIAGNOSTIC_ARRAY,
+                                bagio.make_qos('transient_local', depth=100))):  # as the nodes offer it
+            writer.add_topic(name, typ, qos)
+        self.files: list[IO[str]] = []
+        self.steps_csv = self._csv(out_dir / 'steps.csv', STEPS_HEADER)
+        self.events_csv = self._csv(out_dir / 'events.csv', EVENTS_HEADER)
+        self.com_csv = self._csv(out_dir / 'com.csv', COM_HEADER)
+        self.quality_csv = self._csv(out_dir / 'quality.csv', QUALITY_HEADER)
+        self.steps: list[Step] = []
+        self.issues = 0
+        self.missing: deque[tuple[int, tuple[str, ...]]] = deque()
+        self.newest_ns = 0
+        loads = [tp for tp, k in plan.kinds.items() if k == _LOAD]
+        self.gaps = _LoadGaps(loads, int(round(cfg.events.silence_s * 1e9)))
+        first = plan.start_ns
+        for note in plan.notes:
+            self._quality(first, NODE, 'WARN', note)
+        approx = cfg.markers.approximations
+        if approx:
+            self._quality(first, NODE, 'OK', f'segments approximated by marker set {cfg.markers.name}: '
+                                             f'{", ".join(approx)}')
+
+    def _csv(self, path: Path, header: Sequence[str]) -> Any:
+        f = path.open('w', newline='', encoding='utf-8')
+        self.files.append(f)
+        w = csv.writer(f, lineterminator='\n')
+        w.writerow(header)
+        return w
+
+    def _quality(self, stamp_ns: int, node: str, level: str, message: str) -> None:
+        self.quality_csv.writerow([format_time_ns(stamp_ns), node, level, _one_line(message)])
+        if level != 'OK':
+            self.issues += 1
+
+    def records(self, recs: list[Record]) -> None:
+        w = self.writer.write
+        for r in recs:
+            if isinstance(r, SegmentFrame):
+                w(self.t_segments, r.stamp_ns, wire.encode_segments(r))
+                w(self.t_joints, r.stamp_ns, wire.encode_joints(r))
+                if r.missing:
+                    self.missing.append((r.stamp_ns, r.missing))
+                if r.stamp_ns > self.newest_ns:
+                    self.newest_ns = r.stamp_ns
+            elif isinstance(r, ComSample):
+                lab = self.pipe.label(r)
+                w(self.t_com, r.stamp_ns, wire.encode_com(r, lab.stance, lab.com_x, lab.com_xdot))
+                self._com_row(r, lab.stance, lab.com_x, lab.com_xdot)
+            elif isinstance(r, GaitEvent):
+                w(self.t_events, r.stamp_ns, wire.encode_event(r, self.subject))
+                self.events_csv.writerow([format_time_ns(r.stamp_ns), r.foot, r.kind, r.source])
+            elif isinstance(r, Step):
+                raw = wire.encode_step(r, self.subject)
+                w(self.t_steps, r.toe_off_ns, raw)
+                if not r.holds:
+                    w(self.t_warnings, r.toe_off_ns, raw)
+                self.steps_csv.writerow(list(r.values().values()))
+                self.steps.append(r)
+            elif isinstance(r, QualityIssue):
+                w(self.t_warnings, r.stamp_ns, wire.encode_issue(r, self.subject))
+                self._quality(r.stamp_ns, r.node, r.level, r.message)
+
+    def _com_row(self, s: ComSample, stance: str | None, com_x: float, com_xdot: float) -> None:
+        notes: list[str] = []
+        if not s.valid:
+            notes.append('com_invalid')
+        missing = self.missing
+        while missing and missing[0][0] < s.stamp_ns:
+            missing.popleft()
+        if missing and missing[0][0] == s.stamp_ns:
+            notes.append('missing:' + '+'.join(missing.popleft()[1]))
+        notes += [f'load_gap:{t}' for t in self.gaps.at(s.stamp_ns, self.newest_ns)]
+        f = format_value
+        self.com_csv.writerow([
+            format_time_ns(s.stamp_ns), stance or '', f(com_x), f(com_xdot),
+            *(f(v) for v in s.lab.tolist()), *(f(v) for v in s.lab_vel.tolist()),
+            *(f(v) for v in s.rel_left.tolist()), *(f(v) for v in s.rel_left_vel.tolist()),
+            *(f(v) for v in s.rel_right.tolist()), *(f(v) for v in s.rel_right_vel.tolist()),
+            _b(s.interpolated), ';'.join(notes)])
+
+    def close(self) -> None:
+        for f in self.files:
+            f.close()
+        self.files = []
+
+
+def _copier(writer: bagio.BagWriter, plan: BagPlan, store: Any, notes: list[str]) -> CopyFn:
+    """A function copying input messages into the derived bag, byte for byte, with their types."""
+    jazzy = writer.typestore
+    added: dict[tuple[str, str], bool] = {}   # (topic, type) -> copied?
+    outputs = set(writer.topics)
+
+    def copy(topic: str, msgtype: str, log_ns: int, raw: bytes) -> None:
+        ok = added.get((topic, msgtype))
+        if ok is None:
+            ok = False
+            if topic in outputs:
+                notes.append(f'input topic {topic} not copied: it is an output topic (the bag was recorded '
+                             f"with the live nodes running?); derived/ holds the converter's messages on it")
+            elif topic in writer.topics:   # a second connection of the topic with another type
+                notes.append(f'input topic {topic}: messages of type {msgtype} not copied (the topic is '
+                             f'copied as {writer.topics[topic]})')
+            else:
+                writer.typestore = store
+                try:
+                    writer.add_topic(topic, msgtype, plan.qos.get(topic))
+                    ok = True
+                except BagError as err:
+                    notes.append(f'input topic {topic} ({msgtype}) not copied: {_one_line(err)}')
+                finally:
+                    writer.typestore = jazzy
+            added[(topic, msgtype)] = ok
+        if ok:
+            writer.write(topic, log_ns, raw)
+
+    return copy
+
+
+def convert_bag(bag: str | os.PathLike[str], out_dir: str | os.PathLike[str], cfg: Config,
+                storage: str = 'mcap', with_inputs: bool = False,
+                progress: Progress | None = None) -> BagSummary:
+    """Convert one bag into ``out_dir`` (created; must not exist). BallisticError on failure (out_dir may
+    then hold partial files: the caller removes it)."""
+    t_start = time.perf_counter()
+    plan = plan_bag(bag, cfg)
+    out = Path(out_dir)
+    out.mkdir()
+    pipe = Pipeline(cfg)
+    store = bagio.bag_typestore(plan.bag) if with_inputs else None
+    summary = BagSummary(_bag_name(plan.bag))
+    copy_notes: list[str] = []
+    with bagio.open_writer(out / 'derived', storage) as writer:
+        sink = _Sink(out, cfg, plan, pipe, writer)
+        try:
+            copy = _copier(writer, plan, store, copy_notes) if with_inputs else None
+            feeder = _Feeder(plan, cfg, pipe, tap=sink.gaps.chunk)
+            if progress is not None:
+                progress.start(sum(plan.counts.values()) if with_inputs else plan.read_count)
+            for recs in feeder.run(copy, progress):
+                sink.records(recs)
+            summary.messages = plan.read_count if copy is None else sum(plan.counts.values())
+            for note in copy_notes:
+                sink._quality(0, NODE, 'WARN', note)
+        finally:
+            sink.close()
+    summary.steps = sink.steps
+    summary.quality_issues = sink.issues
+    plot_phase_portrait([(summary.bag, sink.steps)], out / 'phase_portrait.png',
+                        title=f'{summary.bag}: toe-off states')
+    summary.seconds = time.perf_counter() - t_start
+    return summary
+
+
+# ========================================================================================== phase plot
+def plot_phase_portrait(groups: Sequence[tuple[str, Sequence[Step]]], path: str | os.PathLike[str],
+                        title: str = 'Toe-off states') -> None:
+    """The study's phase portrait (Fig. 1C/6B): ωx (m/s) horizontally against ẋ (m/s), orbital-energy
+    contours every 0.1 J/kg, the boundary ẋ = −ωx (thick dashed), each toe-off state marked by the foot
+    leaving the ground (circle left, triangle right) and coloured by whether the condition holds."""
+    import matplotlib
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    steps = [s for _, group in groups for s in group]
+    u = np.array([s.omega * s.com_x for s in steps], dtype=float)
+    v = np.array([s.com_xdot for s in steps], dtype=float)
+    finite = np.isfinite(u) & np.isfinite(v)
+    lo_u = min(-0.8, float(u[finite].min()) - 0.1) if finite.any() else -0.8
+    hi_u = max(0.2, float(u[finite].max()) + 0.1) if finite.any() else 0.2
+    lo_v = min(0.0, float(v[finite].min()) - 0.1) if finite.any() else 0.0
+    hi_v = max(1.0, float(v[finite].max()) + 0.1) if finite.any() else 1.0
+    fig, ax = plt.subplots(figsize=(6.4, 5.6), dpi=120)
+    gu, gv = np.meshgrid(np.linspace(lo_u, hi_u, 300), np.linspace(lo_v, hi_v, 300))
+    energy = pendulum.orbital_energy(gu, gv, 1.0)  # with u = ωx: ½ẋ² − ½(ωx)²
+    e_lo, e_hi = float(energy.min()), float(energy.max())
+    levels = np.arange(math.floor(e_lo / 0.1), math.ceil(e_hi / 0.1) + 1) * 0.1
+    levels = levels[(levels > e_lo) & (levels < e_hi) & (np.abs(levels) > 1e-9)]
+    if len(levels):
+        cs = ax.contour(gu, gv, energy, levels=levels, colors='0.6', linewidths=0.7)
+        ax.clabel(cs, fmt='%.1f', fontsize=7)
+    line_u = np.array([lo_u, hi_u])
+    ax.plot(line_u, -line_u, 'k--', linewidth=2.5, label=r'$\dot x = -\omega x$ (E = 0)')
+    for side, marker in (('left', 'o'), ('right', '^')):
+        for holds, colour, verdict in ((True, 'tab:green', 'holds'), (False, 'tab:red', 'fails')):
+            sel = np.array([s.side == side and s.holds == holds for s in steps], dtype=bool) & finite
+            if sel.any():
+                ax.scatter(u[sel], v[sel], marker=marker, c=colour, edgecolors='k', linewidths=0.5, s=36,
+                           zorder=3, label=f'{side} toe-off, {verdict} ({int(sel.sum())})')
+    ax.set_xlim(lo_u, hi_u)
+    ax.set_ylim(lo_v, hi_v)
+    ax.set_xlabel(r'$\omega x$ (m/s)   (COM relative to the stance ankle)')
+    ax.set_ylabel(r'$\dot x$ (m/s)')
+    ax.set_title(title if steps else f'{title} (no steps)')
+    ax.grid(True, linewidth=0.3)
+    if steps:
+        ax.legend(loc='upper right', fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, format='png')
+    plt.close(fig)
+
+
+# =============================================================================================== CLI
+class _Progress(Progress):
+    """A progress line on stderr (tqdm if installed), throttled; disabled when not a TTY."""
+
+    def __init__(self, label: str, enabled: bool, unit: str = 'msg', total: int = 0) -> None:
+        self.enabled = enabled
+        self.total = 1
+        self.label = label
+        self.unit = unit
+        self.done = 0
+        self.t0 = time.monotonic()
+        self.shown = 0.0
+        self.bar: Any = None
+        if total:
+            self.start(total)
+
+    def start(self, total: int) -> None:
+        self.total = max(total, 1)
+        self.t0 = time.monotonic()
+        if self.enabled:
+            try:
+                from tqdm import tqdm  # type: ignore[import-untyped,unused-ignore]
+            except ImportError:
+                pass
+            else:
+                self.bar = tqdm(total=total, desc=self.label, unit=self.unit, unit_scale=True,
+                                file=sys.stderr, leave=False)
+
+    def advance(self, n: int) -> None:
+        if not self.enabled:
+            return
+        self.done += n
+        if self.bar is not None:
+            self.bar.update(n)
+            return
+        now = time.monotonic()
+        if now - self.shown < 0.2 and self.done < self.total:
+            return
+        self.shown = now
+        frac = min(self.done / self.total, 1.0)
+        rate = self.done / max(now - self.t0, 1e-9)
+        eta = (self.total - self.done) / rate if rate > 0 else float('inf')
+        width = 28
+        bar = '#' * int(frac * width) + '-' * (width - int(frac * width))
+        eta_text = f'{eta:4.0f} s left' if math.isfinite(eta) else ''
+        sys.stderr.write(f'\r{PROG}: {self.label} [{bar}] {100 * frac:5.1f}% '
+                         f'{self.done}/{self.total} {self.unit} {eta_text}\x1b[K')
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if not self.enabled:
+            return
+        if self.bar is not None:
+            self.bar.close()
+        else:
+            sys.stderr.write('\r\x1b[K')
+            sys.stderr.flush()
+        self.enabled = False
+
+
+def _bag_name(bag: Path) -> str:
+    p = Path(os.path.normpath(bag))
+    return p.stem if p.suffix in _BAG_SUFFIXES and not p.is_dir() else p.name
+
+
+def _unique_names(bags: Sequence[Path]) -> list[str]:
+    seen: dict[str, int] = {}
+    names = []
+    for b in bags:
+        base = _bag_name(b) or 'bag'
+        n = seen.get(base, 0) + 1
+        seen[base] = n
+        names.append(base if n == 1 else f'{base}-{n}')
+    return names
+
+
+@dataclass(frozen=True)
+class _Job:
+    bag: str
+    name: str
+    out_dir: str
+    params: str | None
+    storage: str
+    with_inputs: bool
+
+
+def _quiet_warnings() -> None:
+    """stderr carries the progress line and one-line errors only: library warnings (numpy, matplotlib)
+    are not printed, unless BALLISTIC_DEBUG is set."""
+    if not os.environ.get('BALLISTIC_DEBUG'):
+        warnings.simplefilter('ignore')
+
+
+def _run_job(job: _Job, progress: Progress | None = None) -> BagSummary:
+    """Convert one bag of a batch; never raises for a bad bag (the summary says failed)."""
+    _quiet_warnings()
+    out = Path(job.out_dir)
+    try:
+        bagio.bag_topics(job.bag)  # is it a readable bag at all? (says so before any params problem)
+        cfg = load_bag_config(job.bag, job.params)
+        summary = convert_bag(job.bag, out, cfg, job.storage, job.with_inputs, progress)
+        summary.bag = job.name
+        return summary
+    except BallisticError as err:
+        shutil.rmtree(out, ignore_errors=True)
+        return BagSummary(job.name, status='failed', error=_explain(err))
+    except Exception as err:  # a bug must not take the other bags down
+        shutil.rmtree(out, ignore_errors=True)
+        return BagSummary(job.name, status='failed', error=f'internal error: {type(err).__name__}: '
+                                                          f'{_one_line(err)}')
+
+
+class _ArgumentParser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        sys.stderr.write(f'{PROG}: {_one_line(message)} (see --help)\n')
+        raise SystemExit(1)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _ArgumentParser(prog=PROG, description='Convert rosbag2 bags offline: steps.csv, events.csv, com.csv, '
+                                               'quality.csv, derived/ (output topics), phase_portrait.png.')
+    p.add_argument('bags', nargs='+', metavar='BAG', help='rosbag2 bag directory (sqlite3 or mcap), '
+                                                          'or a single .mcap/.db3 file')
+    p.add_argument('-o', '--output', required=True, metavar='OUT', help='output directory (must not exist '
+                                                                         'unless --force)')
+    p.add_argument('--params', metavar='FILE', help='ROS 2 params file for every bag (default: <BAG>.yaml '
+                                                   'beside each bag if present)')
+    p.add_argument('--jobs', type=int, default=1, metavar='N', help='bags converted in parallel (processes)')
+    p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap', help='storage of OUT/derived')
+    p.add_argument('--with-inputs', action='store_true', help='also copy every input topic into OUT/derived')
+    p.add_argument('--force', action='store_true', help='replace an existing OUT (only once the new one is '
+                                                        'complete)')
+    p.add_argument('--quiet', action='store_true', help='no progress line, no summary on stdout')
+    return p
+
+
+def _fail(message: str) -> int:
+    sys.stderr.write(f'{PROG}: {_one_line(message)}\n')
+    sys.stderr.flush()
+    return 1
+
+
+def _install(tmp: Path, out: Path, force: bool) -> None:
+    """Rename the finished tmp directory to OUT (replacing an existing OUT with --force)."""
+    if out.exists() or out.is_symlink():
+        if not force:
+            raise ConvertError(f'{out} exists already (use --force to replace it)')
+        old = Path(tempfile.mkdtemp(prefix=f'.{out.name}.old-', dir=out.parent))
+        os.rename(out, old / out.name)
+        try:
+            os.rename(tmp, out)
+        except OSError:
+            os.rename(old / out.name, out)
+            raise
+        shutil.rmtree(old, ignore_errors=True)
+        return
+    os.rename(tmp, out)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``ballistic-convert``; returns the exit status."""
+    args = _parser().parse_args(argv)
+    _quiet_warnings()
+    out = Path(args.output)
+    bags = [Path(b) for b in args.bags]
+    if args.jobs < 1:
+        return _fail(f'--jobs: expected >= 1, got {args.jobs}')
+    if (out.exists() or out.is_symlink()) and not args.force:
+        return _fail(f'{out} exists already (use --force to replace it)')
+    if out.exists() and not out.is_dir():
+        return _fail(f'{out} exists and is not a directory')
+    parent = out.parent if str(out.parent) else Path('.')
+    if not parent.is_dir():
+        return _fail(f'{parent}: no such directory (the parent of OUT must exist)')
+    resolved = {os.path.realpath(b) for b in bags}
+    if os.path.realpath(out) in resolved:
+        return _fail(f'{out}: OUT is one of the input bags')
+    if args.params is not None:
+        try:
+            load_config([args.params])  # a bad params file fails everything at once
+        except ConfigError as err:
+            return _fail(str(err))
+    progress_on = not args.quiet and sys.stderr.isatty()
+    try:
+        tmp = Path(tempfile.mkdtemp(prefix=f'.{out.name}.tmp-', dir=parent))
+    except OSError as err:
+        return _fail(f'cannot create a temporary directory in {parent}: {err.strerror or err}')
+    try:
+        if len(bags) == 1:
+            return _main_single(bags[0], out, tmp, args, progress_on)
+        return _main_batch(bags, out, tmp, args, progress_on)
+    except KeyboardInterrupt:
+        sys.stderr.write(f'\r\x1b[K{PROG}: interrupted\n' if progress_on else f'{PROG}: interrupted\n')
+        return 130
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _main_single(bag: Path, out: Path, tmp: Path, args: argparse.Namespace, progress_on: bool) -> int:
+    progress = _Progress(_bag_name(bag), progress_on)
+    try:
+        bagio.bag_topics(bag)  # is it a readable bag at all? (says so before any params problem)
+        cfg = load_bag_config(bag, args.params)
+        work = tmp / 'out'
+        summary = convert_bag(bag, work, cfg, args.storage, args.with_inputs, progress)
+        progress.close()
+        _install(work, out, args.force)
+    except BallisticError as err:
+        progress.close()
+        return _fail(_explain(err))
+    except OSError as err:
+        progress.close()
+        return _fail(f'{out}: {err.strerror or err}')
+    except Exception as err:  # a bug: still one line, still no OUT
+        progress.close()
+        if os.environ.get('BALLISTIC_DEBUG'):
+            raise
+        return _fail(f'internal error: {type(err).__name__}: {_one_line(err)} (set BALLISTIC_DEBUG=1 for a '
+                     f'traceback)')
+    if not args.quiet:
+        print(summary.line())
+    return 0
+
+
+def _main_batch(bags: list[Path], out: Path, tmp: Path, args: argparse.Namespace, progress_on: bool) -> int:
+    work = tmp / 'out'
+    work.mkdir()
+    names = _unique_names(bags)
+    jobs = [_Job(str(b), n, str(work / n), args.params, args.storage, args.with_inputs)
+            for b, n in zip(bags, names)]
+    results: dict[str, BagSummary] = {}
+    progress = _Progress(f'{len(jobs)} bags', progress_on, unit='bags', total=len(jobs))
+    if args.jobs == 1:
+        for job in jobs:
+            results[job.name] = _run_job(job)
+            progress.advance(1)
+    else:
+        with ProcessPoolExecutor(max_workers=min(args.jobs, len(jobs))) as pool:
+            futures = {pool.submit(_run_job, job): job for job in jobs}
+            try:
+                for fut in as_completed(futures):
+                    job = futures[fut]
+                    try:
+                        results[job.name] = fut.result()
+                    except Exception as err:  # the worker process died
+                        shutil.rmtree(job.out_dir, ignore_errors=True)
+                        results[job.name] = BagSummary(job.name, 'failed',
+                                                       error=f'worker failed: {_one_line(err)}')
+                    progress.advance(1)
+            except KeyboardInterrupt:
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
+    progress.close()
+    ordered = [results[j.name] for j in jobs]
+    failed = [r for r in ordered if r.status != 'ok']
+    if len(failed) == len(ordered):
+        first = failed[0]
+        return _fail(f'all {len(ordered)} bags failed; {first.bag}: {first.error}')
+    try:
+        with (work / 'summary.csv').open('w', newline='', encoding='utf-8') as f:
+            w = csv.writer(f, lineterminator='\n')
+            w.writerow(SUMMARY_HEADER)
+            for r in ordered:
+                w.writerow(r.row())
+        plot_phase_portrait([(r.bag, r.steps) for r in ordered if r.status == 'ok'],
+                            work / 'phase_portrait.png', title=f'Toe-off states, {len(ordered) - len(failed)} bags')
+        _install(work, out, args.force)
+    except BallisticError as err:
+        return _fail(str(err))
+    except OSError as err:
+        return _fail(f'{out}: {err.strerror or err}')
+    for r in failed:
+        sys.stderr.write(f'{PROG}: {r.bag}: {r.error}\n')
+    if not args.quiet:
+        for r in ordered:
+            print(r.line())
+    return 2 if failed else 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
