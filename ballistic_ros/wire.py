@@ -2,14 +2,16 @@
 
 The nodes subscribe with ``raw=True`` and publish bytes, and the offline converter writes
 the same bytes into OUT/derived/, so live and offline messages are identical by
-construction. ROS-free (rosbags typestore for CDR; numpy fast paths in bagio for the
-high-rate inputs). Message types chosen where the contract leaves them open:
+construction. ROS-free: the marker-rate outputs (segments, joints, com) have fixed-layout
+struct/numpy codecs here, byte-identical to rosbags' serialize_cdr (see "fixed-layout CDR"
+below); the low-rate diagnostics go through the rosbags typestore; the high-rate inputs use
+the numpy fast paths of bagio. Message types chosen where the contract leaves them open:
 
 - /ballistic/segments: geometry_msgs/msg/PoseArray, 7 poses (records.SEGMENT_NAMES),
   position = segment COM, orientation = shortest-arc rotation of lab z onto the segment's
   long axis (HAT hip->shoulder, thigh knee->hip, shank ankle->knee, foot heel->toe).
 - /ballistic/joints (extension): PoseArray of records.JOINT_NAMES positions, identity
-  orientation.
+  orientation (``decode_joints`` reads it alone).
 - /ballistic/com: sensor_msgs/msg/JointState with the named entries COM_FIELDS: position
   (m) and velocity (m/s) of each; ``stance`` is 0 unknown, 1 left, 2 right.
 - /ballistic/gait_events and /reference/gait_events: diagnostic_msgs/msg/DiagnosticArray,
@@ -19,7 +21,10 @@ high-rate inputs). Message types chosen where the contract leaves them open:
 """
 from __future__ import annotations
 
-from typing import Any
+import struct
+from dataclasses import replace
+from math import sqrt
+from typing import Any, NamedTuple
 
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
@@ -78,35 +83,223 @@ def deserialize(raw: bytes | memoryview, msgtype: str) -> Any:
         raise InputError(f"malformed {msgtype}: {exc}") from None
 
 
+# -- fixed-layout CDR (the marker-rate topics) --------------------------------------------
+# /ballistic/segments, /ballistic/joints and /ballistic/com are encoded and decoded here with struct and
+# numpy instead of rosbags message objects (same style as the bagio fast paths): little-endian CDR
+# (encapsulation header 00 01 00 00), alignment counted from the end of that 4-byte header, strings as
+# uint32 length (NUL included) + bytes + NUL, sequences as uint32 count + elements, float64 aligned to 8,
+# padding bytes zero. The encoders are byte-identical to ``TS.serialize_cdr`` of the same message
+# (test/test_wire.py keeps the rosbags path as the reference). The decoders take either endianness and
+# any header.frame_id, never trust padding bytes, and raise InputError on malformed input.
+
+_CDR_LE = b"\x00\x01\x00\x00"
+_FRAME_ID = "mocap"
+_NAN = float("nan")
+_IDENTITY = (0.0, 0.0, 0.0, 1.0)
+
+
+class _Const:
+    """Constant CDR bytes built once at import; ``pos`` counts from the payload start."""
+
+    def __init__(self, pos: int, endian: str = "<") -> None:
+        self.buf, self.pos, self.endian = bytearray(), pos, endian
+
+    def align(self, n: int) -> _Const:
+        pad = -self.pos % n
+        self.buf += bytes(pad)
+        self.pos += pad
+        return self
+
+    def u32(self, value: int) -> _Const:
+        self.align(4)
+        self.buf += struct.pack(self.endian + "I", value)
+        self.pos += 4
+        return self
+
+    def string(self, text: str) -> _Const:
+        raw = text.encode("utf-8") + b"\x00"
+        self.u32(len(raw))
+        self.buf += raw
+        self.pos += len(raw)
+        return self
+
+    def strings(self, texts: tuple[str, ...]) -> _Const:
+        self.u32(len(texts))
+        for t in texts:
+            self.string(t)
+        return self
+
+
+# PoseArray: stamp (payload 0..8), frame_id, pose count, then the poses (7 float64 each) 8-aligned.
+_POSE_ARRAYS: dict[int, tuple[struct.Struct, bytes]] = {}
+
+
+def _pose_array_layout(count: int) -> tuple[struct.Struct, bytes]:
+    """(Struct of the whole message, constant bytes between the stamp and the first pose)."""
+    layout = _POSE_ARRAYS.get(count)
+    if layout is None:
+        tail = bytes(_Const(8).string(_FRAME_ID).u32(count).align(8).buf)
+        layout = _POSE_ARRAYS[count] = (struct.Struct(f"<4siI{len(tail)}s{7 * count}d"), tail)
+    return layout
+
+
+for _n in (len(SEGMENT_NAMES), len(JOINT_NAMES)):
+    _pose_array_layout(_n)
+
+# JointState (COM_FIELDS): everything from header.frame_id to the first position is constant; the
+# positions end 8-aligned, so the velocity count is followed by 4 pad bytes; effort is empty (count 0).
+_COM_MID = bytes(_Const(8).string(_FRAME_ID).strings(COM_FIELDS).u32(len(COM_FIELDS)).align(8).buf)
+_COM_STRUCT = struct.Struct(f"<4siI{len(_COM_MID)}s{len(COM_FIELDS)}dI4x{len(COM_FIELDS)}dI")
+
+
+class _Endian(NamedTuple):
+    """Decoding helpers of one byte order."""
+
+    head: struct.Struct     # header.stamp sec, nanosec and the frame_id length
+    stamp: struct.Struct    # header.stamp sec, nanosec
+    u32: struct.Struct
+    f8: np.dtype[Any]
+    segments: struct.Struct  # the float64 of the poses of /ballistic/segments
+    names: bytes            # the JointState name sequence of COM_FIELDS (count + strings), 4-aligned start
+
+
+def _endian(c: str) -> _Endian:
+    return _Endian(struct.Struct(c + "iII"), struct.Struct(c + "iI"), struct.Struct(c + "I"), np.dtype(c + "f8"),
+                   struct.Struct(f"{c}{7 * len(SEGMENT_NAMES)}d"), bytes(_Const(0, c).strings(COM_FIELDS).buf))
+
+
+_ENDIAN = {1: _endian("<"), 0: _endian(">")}  # by the second byte of the encapsulation header
+
+
+def _encode_error(what: str, stamp_ns: Any, exc: Exception) -> InputError:
+    """A one-line InputError for a record the fixed layout cannot encode."""
+    try:
+        sec = int(stamp_ns) // NS_PER_S
+    except (TypeError, ValueError, OverflowError):
+        return InputError(f"{what}: bad stamp {stamp_ns!r}")
+    if not -(2**31) <= sec < 2**31:
+        return InputError(f"{what}: stamp {stamp_ns} ns does not fit builtin_interfaces/Time")
+    return InputError(f"{what}: cannot encode ({' '.join(str(exc).split()) or type(exc).__name__})")
+
+
+def _array(value: Any, what: str) -> np.ndarray:
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{what} is not a float array ({exc})") from None
+
+
+def _header_error(buf: bytes, what: str) -> InputError:
+    if len(buf) >= 4 and (buf[0] != 0 or buf[1] > 1):
+        return InputError(f"{what}: not a CDR message (bad encapsulation header {buf[:4].hex()})")
+    return InputError(f"{what}: message truncated ({len(buf)} bytes)")
+
+
+def _frame_id_error(slen: int, buf: bytes, what: str) -> InputError:
+    return InputError(f"{what}: malformed header.frame_id (length {slen}, message {len(buf)} bytes)")
+
+
+def _open(raw: bytes | memoryview, what: str, minimum: int = 16) -> tuple[bytes, _Endian]:
+    """The message as bytes and the helpers of its byte order (InputError if it is not CDR)."""
+    buf = raw if type(raw) is bytes else bytes(raw)
+    if len(buf) < minimum or buf[0] != 0 or buf[1] > 1:
+        raise _header_error(buf, what)
+    return buf, _ENDIAN[buf[1]]
+
+
+def _after_frame_id(buf: bytes, e: _Endian, what: str) -> tuple[int, int]:
+    """(stamp ns, 4-aligned payload position after header.frame_id)."""
+    sec, nsec, slen = e.head.unpack_from(buf, 4)
+    p = (15 + slen) & ~3
+    if slen == 0 or 4 + p + 4 > len(buf):  # room for the uint32 that follows
+        raise _frame_id_error(slen, buf, what)
+    return sec * NS_PER_S + nsec, p
+
+
 # -- segments / joints -----------------------------------------------------------------
-def _poses(positions: np.ndarray, quats: np.ndarray | None) -> list[Any]:
-    out = []
-    for i, p in enumerate(positions):
-        q = quats[i] if quats is not None else (0.0, 0.0, 0.0, 1.0)
-        out.append(_Pose(position=_Point(x=float(p[0]), y=float(p[1]), z=float(p[2])),
-                         orientation=_Quat(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))))
-    return out
+_ENCODE_ERRORS = (struct.error, TypeError, ValueError, OverflowError)
 
 
 def encode_segments(frame: SegmentFrame) -> bytes:
     """/ballistic/segments PoseArray (7 poses) for a segment frame."""
-    quats = axis_to_quaternion(frame.seg_axis)
-    return serialize(_PoseArray(header=header(frame.stamp_ns), poses=_poses(frame.seg_com, quats)), POSE_ARRAY)
+    try:
+        com, axis = frame.seg_com.tolist(), frame.seg_axis.tolist()
+    except AttributeError:  # array-likes that are not ndarrays
+        return encode_segments(replace(frame, seg_com=_array(frame.seg_com, "segments: seg_com"),
+                                       seg_axis=_array(frame.seg_axis, "segments: seg_axis")))
+    if len(com) != len(axis):
+        raise InputError(f"segments: {len(com)} COM rows but {len(axis)} axes")
+    values: list[float] = []
+    try:
+        for (px, py, pz), (ax, ay, az) in zip(com, axis):
+            # core.segments.axis_to_quaternion row by row, with the same IEEE operations in the same order
+            # (np.cross((0, 0, 1), a), w = 1 + a_z, then q / sqrt(((qx² + qy²) + qz²) + qw²)): bit for bit
+            # equal (test_wire checks it), and 10x faster than numpy on 7 rows.
+            w = 1.0 + az
+            if w < 1e-9:
+                values += (px, py, pz, 1.0, 0.0, 0.0, 0.0)
+            else:
+                t = 0.0 * az
+                cx = t - ay
+                cy = ax - t
+                cz = 0.0 * ay - 0.0 * ax
+                n = sqrt(cx * cx + cy * cy + cz * cz + w * w)
+                values += (px, py, pz, cx / n, cy / n, cz / n, w / n)
+        st, tail = _POSE_ARRAYS.get(len(com)) or _pose_array_layout(len(com))
+        sec, nsec = divmod(int(frame.stamp_ns), NS_PER_S)
+        return st.pack(_CDR_LE, sec, nsec, tail, *values)
+    except _ENCODE_ERRORS as exc:
+        if np.shape(frame.seg_com)[1:] != (3,) or np.shape(frame.seg_axis)[1:] != (3,):
+            raise InputError(f"segments: seg_com {np.shape(frame.seg_com)} and seg_axis "
+                             f"{np.shape(frame.seg_axis)} must be (N, 3)") from None
+        raise _encode_error("segments", frame.stamp_ns, exc) from None
 
 
 def encode_joints(frame: SegmentFrame) -> bytes:
     """/ballistic/joints PoseArray (joint centres and foot landmarks)."""
-    return serialize(_PoseArray(header=header(frame.stamp_ns), poses=_poses(frame.joints, None)), POSE_ARRAY)
+    try:
+        rows = frame.joints.tolist()
+    except AttributeError:
+        return encode_joints(replace(frame, joints=_array(frame.joints, "joints")))
+    values: list[float] = []
+    try:
+        for p in rows:
+            values += p
+            values += _IDENTITY
+        if len(values) != 7 * len(rows):
+            raise ValueError("bad row width")
+        st, tail = _POSE_ARRAYS.get(len(rows)) or _pose_array_layout(len(rows))
+        sec, nsec = divmod(int(frame.stamp_ns), NS_PER_S)
+        return st.pack(_CDR_LE, sec, nsec, tail, *values)
+    except _ENCODE_ERRORS as exc:
+        if np.shape(frame.joints)[1:] != (3,):
+            raise InputError(f"joints: joints {np.shape(frame.joints)} must be (N, 3)") from None
+        raise _encode_error("joints", frame.stamp_ns, exc) from None
 
 
-def _pose_array(raw: bytes | memoryview, count: int, what: str) -> tuple[int, np.ndarray, np.ndarray]:
-    msg = deserialize(raw, POSE_ARRAY)
-    if len(msg.poses) != count:
-        raise InputError(f"{what}: expected {count} poses, got {len(msg.poses)}")
-    pos = np.array([[p.position.x, p.position.y, p.position.z] for p in msg.poses], dtype=float)
-    quat = np.array([[p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w]
-                     for p in msg.poses], dtype=float)
-    return stamp_of(msg.header), pos, quat
+def _pose_array(raw: bytes | memoryview, count: int, what: str) -> tuple[int, bytes, int, _Endian]:
+    """(stamp, message bytes, offset of the first pose, byte order) of a PoseArray of ``count`` poses."""
+    buf = raw if type(raw) is bytes else bytes(raw)
+    if len(buf) < 16 or buf[0] != 0 or buf[1] > 1:  # _open and _after_frame_id, inlined (marker rate)
+        raise _header_error(buf, what)
+    e = _ENDIAN[buf[1]]
+    sec, nsec, slen = e.head.unpack_from(buf, 4)
+    p = (15 + slen) & ~3
+    if slen == 0 or 4 + p + 4 > len(buf):
+        raise _frame_id_error(slen, buf, what)
+    stamp = sec * NS_PER_S + nsec
+    (n,) = e.u32.unpack_from(buf, 4 + p)
+    if n != count:
+        raise InputError(f"{what}: expected {count} poses, got {n}")
+    p = (p + 11) & ~7
+    if 4 + p + 56 * n > len(buf):
+        raise InputError(f"{what}: PoseArray truncated ({len(buf)} bytes, {n} poses need {4 + p + 56 * n})")
+    return stamp, buf, 4 + p, e
+
+
+def _positions(buf: bytes, at: int, count: int, e: _Endian) -> np.ndarray:
+    """(count, 3) float64 copy of the pose positions of a PoseArray."""
+    return np.frombuffer(buf, e.f8, 7 * count, at).reshape(count, 7)[:, :3].astype(np.float64)
 
 
 def quaternion_z_axis(quat: np.ndarray) -> np.ndarray:
@@ -117,43 +310,117 @@ def quaternion_z_axis(quat: np.ndarray) -> np.ndarray:
 
 def decode_segment_frame(segments_raw: bytes | memoryview, joints_raw: bytes | memoryview) -> SegmentFrame:
     """SegmentFrame from a /ballistic/segments and the /ballistic/joints of the same stamp."""
-    stamp, seg_com, quat = _pose_array(segments_raw, len(SEGMENT_NAMES), "segments")
-    stamp_j, joints, _ = _pose_array(joints_raw, len(JOINT_NAMES), "joints")
+    ns, nj = len(SEGMENT_NAMES), len(JOINT_NAMES)
+    stamp, buf, at, e = _pose_array(segments_raw, ns, "segments")
+    stamp_j, buf_j, at_j, e_j = _pose_array(joints_raw, nj, "joints")
     if stamp_j != stamp:
         raise InputError(f"segments stamp {format_time_ns(stamp)} != joints stamp {format_time_ns(stamp_j)}")
-    return SegmentFrame(stamp, seg_com, quaternion_z_axis(quat), joints)
+    # quaternion_z_axis row by row (the same IEEE operations in the same order, so bit for bit equal);
+    # on 7 rows plain floats are several times faster than numpy.
+    it = iter(e.segments.unpack_from(buf, at))
+    axes: list[float] = []
+    for _px, _py, _pz, x, y, z, w in zip(it, it, it, it, it, it, it):
+        axes += (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
+    return SegmentFrame(stamp, _positions(buf, at, ns, e), np.array(axes).reshape(ns, 3),
+                        _positions(buf_j, at_j, nj, e_j))
+
+
+def decode_joints(raw: bytes | memoryview) -> tuple[int, np.ndarray]:
+    """(stamp, (10, 3) positions in JOINT_NAMES order) of a /ballistic/joints PoseArray."""
+    stamp, buf, at, e = _pose_array(raw, len(JOINT_NAMES), "joints")
+    return stamp, _positions(buf, at, len(JOINT_NAMES), e)
 
 
 def pose_array_stamp(raw: bytes | memoryview) -> int:
     """The header stamp (ns) of a PoseArray without decoding the poses."""
-    b = bytes(raw[4:12])
-    sec = int.from_bytes(b[0:4], "little", signed=True)
-    nsec = int.from_bytes(b[4:8], "little")
+    buf, e = _open(raw[:12], "PoseArray", 12)
+    sec, nsec = e.stamp.unpack_from(buf, 4)
     return sec * NS_PER_S + nsec
 
 
 # -- COM ---------------------------------------------------------------------------------
 def encode_com(sample: ComSample, stance: str | None, com_x: float, com_xdot: float) -> bytes:
     """/ballistic/com JointState (COM_FIELDS) for a COM sample and its display labels."""
-    pos = [com_x, *sample.lab, *sample.rel_left, *sample.rel_right, STANCE_CODE[stance],
-           1.0 if sample.interpolated else 0.0]
-    vel = [com_xdot, *sample.lab_vel, *sample.rel_left_vel, *sample.rel_right_vel, float("nan"), float("nan")]
-    msg = _JointState(header=header(sample.stamp_ns), name=list(COM_FIELDS),
-                      position=np.array(pos, dtype=np.float64), velocity=np.array(vel, dtype=np.float64),
-                      effort=np.zeros(0, dtype=np.float64))
-    return serialize(msg, JOINT_STATE)
+    code = STANCE_CODE[stance]
+    s = sample
+    try:
+        sec, nsec = divmod(int(s.stamp_ns), NS_PER_S)
+        return _COM_STRUCT.pack(
+            _CDR_LE, sec, nsec, _COM_MID,
+            com_x, *s.lab.tolist(), *s.rel_left.tolist(), *s.rel_right.tolist(), code,
+            1.0 if s.interpolated else 0.0,
+            len(COM_FIELDS),
+            com_xdot, *s.lab_vel.tolist(), *s.rel_left_vel.tolist(), *s.rel_right_vel.tolist(), _NAN, _NAN,
+            0)
+    except AttributeError:  # array-likes that are not ndarrays
+        w = "/ballistic/com: sample"
+        s = replace(s, lab=_array(s.lab, w), lab_vel=_array(s.lab_vel, w), rel_left=_array(s.rel_left, w),
+                    rel_left_vel=_array(s.rel_left_vel, w), rel_right=_array(s.rel_right, w),
+                    rel_right_vel=_array(s.rel_right_vel, w))
+        return encode_com(s, stance, com_x, com_xdot)
+    except _ENCODE_ERRORS as exc:
+        raise _encode_error("/ballistic/com", s.stamp_ns, exc) from None
+
+
+def _com_names(buf: bytes, e: _Endian, p: int) -> int:
+    """Payload position after the JointState names at p (InputError unless they are COM_FIELDS)."""
+    q = 4 + p
+    if buf[q:q + len(e.names)] == e.names:  # the usual case: one bytes compare
+        return p + len(e.names)
+    (count,) = e.u32.unpack_from(buf, q)
+    p += 4
+    names: list[str] = []
+    for _ in range(min(count, len(COM_FIELDS) + 1)):
+        p = (p + 3) & ~3
+        if p + 8 > len(buf):
+            break
+        (n,) = e.u32.unpack_from(buf, 4 + p)
+        if n == 0 or 4 + p + 4 + n > len(buf):
+            raise InputError(f"/ballistic/com: malformed JointState name (length {n})")
+        names.append(buf[8 + p:8 + p + n - 1].decode("utf-8", errors="replace"))
+        p += 4 + n
+    if count != len(names) or tuple(names) != COM_FIELDS:
+        shown = names[:4] + (["..."] if count > 4 else [])
+        raise InputError(f"/ballistic/com: unexpected JointState names {shown} ({count} names)")
+    return p
 
 
 def decode_com(raw: bytes | memoryview) -> tuple[ComSample, str | None, float, float]:
     """Inverse of encode_com: (sample, stance, com_x, com_xdot)."""
-    msg = deserialize(raw, JOINT_STATE)
-    if tuple(msg.name) != COM_FIELDS:
-        raise InputError(f"/ballistic/com: unexpected JointState names {list(msg.name)[:4]}...")
-    p, v = np.asarray(msg.position, dtype=float), np.asarray(msg.velocity, dtype=float)
-    stance = {1.0: "left", 2.0: "right"}.get(float(p[10]))
-    sample = ComSample(stamp_of(msg.header), p[1:4].copy(), v[1:4].copy(), p[4:7].copy(), v[4:7].copy(),
-                       p[7:10].copy(), v[7:10].copy(), bool(p[11] == 1.0))
-    return sample, stance, float(p[0]), float(v[0])
+    buf, e = _open(raw, "/ballistic/com")
+    stamp, p = _after_frame_id(buf, e, "/ballistic/com")
+    p = _com_names(buf, e, p)
+    nf = len(COM_FIELDS)
+    try:
+        p = (p + 3) & ~3
+        (n_pos,) = e.u32.unpack_from(buf, 4 + p)
+        if n_pos != nf:
+            raise InputError(f"/ballistic/com: expected {nf} positions, got {n_pos}")
+        p = (p + 11) & ~7                   # float64 elements are 8-aligned (the count is not empty)
+        at_pos = 4 + p
+        p += 8 * nf                         # 8-aligned, so is 4-aligned for the next count
+        (n_vel,) = e.u32.unpack_from(buf, 4 + p)
+        if n_vel != nf:
+            raise InputError(f"/ballistic/com: expected {nf} velocities, got {n_vel}")
+        p = (p + 11) & ~7
+        at_vel = 4 + p
+        p += 8 * nf
+        (n_eff,) = e.u32.unpack_from(buf, 4 + p)
+    except struct.error:
+        raise InputError(f"/ballistic/com: JointState truncated ({len(buf)} bytes)") from None
+    end = 4 + (((p + 11) & ~7) + 8 * n_eff if n_eff else p + 4)  # an empty sequence has no alignment
+    if end > len(buf):
+        raise InputError(f"/ballistic/com: JointState truncated ({len(buf)} bytes, {end} needed)")
+    # velocity follows position after its count and 4 pad bytes (at_vel == at_pos + 8 * nf + 8): one copy
+    gap = (at_vel - at_pos) // 8
+    a = np.frombuffer(buf, e.f8, gap + nf, at_pos).astype(np.float64)
+    pv, vv = a[:nf], a[gap:]
+    com_x, stance_code, interp = float(pv[0]), float(pv[10]), float(pv[11])
+    sample = ComSample(stamp, pv[1:4], vv[1:4], pv[4:7], vv[4:7], pv[7:10], vv[7:10], interp == 1.0)
+    return sample, _STANCE_OF.get(stance_code), com_x, float(vv[0])
+
+
+_STANCE_OF: dict[float, str] = {1.0: "left", 2.0: "right"}
 
 
 # -- events --------------------------------------------------------------------------
