@@ -28,15 +28,23 @@ Documented choices
   the discontinuity.
 - flush() confirms nothing: pending candidates and samples held by the watermark are dropped (live
   nodes never see the end of a stream either, so live and offline agree), then the detector resets.
+
+Batch input. ``add_many(sensor, stamps_ns, fz)`` takes a chunk of one sensor's consecutive samples and
+returns exactly what feeding them one by one to ``add()`` would (the same events and issues in the same
+order, the same state afterwards). It runs the per-sample code around anything that can change a
+foot's state (threshold crossings, confirmations, silence, NaN, repeated or backward stamps) and
+updates the state in bulk (numpy) over the stretches in between; see ``_advance_bulk``.
 """
 from __future__ import annotations
 
-import bisect
 import math
+from bisect import bisect_left, bisect_right, insort
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
+
+import numpy as np
 
 from .errors import ConfigError, InputError
 from .records import NS_PER_S, EventKind, Foot, GaitEvent, Level, QualityIssue
@@ -46,6 +54,16 @@ NODE = "gait_events"
 _FEET: tuple[Foot, ...] = ("left", "right")
 
 FootState = Literal["unknown", "unloaded", "loaded"]
+
+#: add_many: shorter clean runs of samples go through the per-sample code (numpy set-up costs more).
+_MIN_RUN = 8
+#: _advance_bulk: fewer queued samples than this are processed by the per-sample code.
+_MIN_BULK = 12
+#: _advance_bulk: after a bulk stretch shorter than _SHORT groups, the next _BURST groups go one by one.
+_SHORT = 4
+_BURST = 8
+#: Queues are compacted once this many processed samples sit at their head.
+_COMPACT = 256
 
 
 def _seconds(stamp_ns: int) -> str:
@@ -57,39 +75,135 @@ def _ns(seconds: float) -> int:
     return int(round(seconds * NS_PER_S))
 
 
+def _median(ordered: list[float]) -> float:
+    n = len(ordered)
+    mid = n // 2
+    return ordered[mid] if n % 2 else 0.5 * (ordered[mid - 1] + ordered[mid])
+
+
 class _SwingMedian:
     """Running median of raw samples within the most recent `window_ns` of swing time."""
 
+    __slots__ = ("window_ns", "_clocks", "_raws", "_sorted", "value")
+
     def __init__(self, window_ns: int) -> None:
         self.window_ns = window_ns
-        self._entries: deque[tuple[int, float]] = deque()  # (swing clock ns, raw N), in order
-        self._sorted: list[float] = []
+        self._clocks: deque[int] = deque()    # swing clock ns of the entries, in order
+        self._raws: deque[float] = deque()    # their raw values, N
+        self._sorted: list[float] = []        # the raw values, sorted
         self.value = 0.0  # N; 0 until the first swing sample
 
     def add(self, clock_ns: int, raw: float) -> None:
-        self._entries.append((clock_ns, raw))
-        bisect.insort(self._sorted, raw)
-        while self._entries and clock_ns - self._entries[0][0] >= self.window_ns:
-            _, old = self._entries.popleft()
-            del self._sorted[bisect.bisect_left(self._sorted, old)]
-        n = len(self._sorted)
+        clocks, raws, ordered = self._clocks, self._raws, self._sorted
+        clocks.append(clock_ns)
+        raws.append(raw)
+        insort(ordered, raw)
+        limit = clock_ns - self.window_ns   # an entry leaves once clock_ns - its clock >= window_ns
+        while clocks and clocks[0] <= limit:
+            clocks.popleft()
+            del ordered[bisect_left(ordered, raws.popleft())]
+        n = len(ordered)
         mid = n // 2
-        self.value = self._sorted[mid] if n % 2 else 0.5 * (self._sorted[mid - 1] + self._sorted[mid])
+        self.value = ordered[mid] if n % 2 else 0.5 * (ordered[mid - 1] + ordered[mid])
+
+    def lower_bound(self) -> float:
+        """No value the median takes before further adds is below this (window minimum, current value)."""
+        return min(self.value, self._sorted[0]) if self._sorted else self.value
+
+    def add_many(self, clocks_ns: list[int], raws: list[float]) -> float:
+        """``add()`` each (clock, raw) in turn (clocks non-decreasing); returns ``value`` as it was just
+        before the last add. The window only depends on the newest clock (entries are in clock order),
+        so the entries are appended at once and trimmed once; the median is taken of the window after
+        the last-but-one add and then the last add runs the per-sample code."""
+        before = self.value
+        if len(clocks_ns) > 1:
+            clocks, window = self._clocks, self._raws
+            clocks.extend(clocks_ns[:-1])
+            window.extend(raws[:-1])
+            limit = clocks_ns[-2] - self.window_ns
+            while clocks and clocks[0] <= limit:
+                clocks.popleft()
+                window.popleft()
+            self._sorted = sorted(window)
+            if self._sorted:
+                self.value = before = _median(self._sorted)
+        self.add(clocks_ns[-1], raws[-1])
+        return before
 
 
-@dataclass
+@dataclass(eq=False)
 class _Sensor:
     name: str
     foot: Foot
     baseline: _SwingMedian
     last_ns: int | None = None          # newest accepted stamp (stamp order, silence)
-    queue: deque[tuple[int, float]] = field(default_factory=deque)  # (stamp ns, raw N) to process
+    qt: list[int] = field(default_factory=list)      # queued stamps (ns) to process, from index qh
+    qv: list[float] = field(default_factory=list)    # their raw values (N)
+    qh: int = 0
+    # numpy copies of queued samples (add_many): (index in qt of the first, stamps, values), or None
+    qa: tuple[int, np.ndarray, np.ndarray] | None = None
     held_ns: int | None = None          # stamp of the newest processed sample
     held_n: float = 0.0                 # its baseline-corrected value, N
     silent: bool = False
+    track: _FootTrack | None = None
+    # issue episode keys (built once)
+    k_malformed: str = ""
+    k_duplicate: str = ""
+    k_late: str = ""
+    k_silent: str = ""
+
+    def __post_init__(self) -> None:
+        self.k_malformed = f"malformed:{self.name}"
+        self.k_duplicate = f"duplicate:{self.name}"
+        self.k_late = f"late:{self.name}"
+        self.k_silent = f"silent:{self.name}"
+
+    def consume(self, n: int) -> None:
+        """Drop the first n queued samples."""
+        qh = self.qh + n
+        if qh >= len(self.qt):
+            self.qt.clear()
+            self.qv.clear()
+            self.qa = None
+            qh = 0
+        elif qh >= _COMPACT:
+            del self.qt[:qh]
+            del self.qv[:qh]
+            if self.qa is not None:
+                start, ta, va = self.qa
+                start -= qh
+                self.qa = (start, ta, va) if start >= 0 else (
+                    (0, ta[-start:], va[-start:]) if len(ta) > -start else None)
+            qh = 0
+        self.qh = qh
+
+    def extend(self, stamps: list[int], values: list[float], ta: np.ndarray, va: np.ndarray) -> None:
+        """Queue a run of samples (lists, and the same as arrays)."""
+        n_old = len(self.qt)
+        pending = n_old - self.qh
+        if pending == 0:
+            self.qa = (n_old, ta, va)
+        elif self.qa is not None and self.qa[0] <= self.qh and self.qa[0] + len(self.qa[1]) == n_old:
+            start, ta0, va0 = self.qa
+            skip = self.qh - start
+            self.qa = (self.qh, np.concatenate((ta0[skip:], ta)), np.concatenate((va0[skip:], va)))
+        else:
+            self.qa = (self.qh, np.concatenate((np.array(self.qt[self.qh:], dtype=np.int64), ta)),
+                       np.concatenate((np.array(self.qv[self.qh:], dtype=np.float64), va)))
+        self.qt.extend(stamps)
+        self.qv.extend(values)
+
+    def pending_arrays(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """The first n queued samples as arrays (stamps int64, values float64)."""
+        qa = self.qa
+        if qa is not None and qa[0] <= self.qh and self.qh + n <= qa[0] + len(qa[1]):
+            a = self.qh - qa[0]
+            return qa[1][a:a + n], qa[2][a:a + n]
+        return (np.array(self.qt[self.qh:self.qh + n], dtype=np.int64),
+                np.array(self.qv[self.qh:self.qh + n], dtype=np.float64))
 
 
-@dataclass
+@dataclass(eq=False)
 class _FootTrack:
     name: Foot
     sensors: list[_Sensor]
@@ -113,6 +227,9 @@ class LoadEventDetector:
     new state must last to be confirmed; silence_s: s of lag after which a sensor is silent;
     baseline_s: s of swing whose median is a sensor's unloaded offset. Output latency: the minimum
     duration plus one sample.
+
+    ``add(sensor, stamp_ns, fz)`` takes one sample, ``add_many(sensor, stamps_ns, fz)`` a chunk of one
+    sensor's consecutive samples (same results as adding them one by one).
     """
 
     def __init__(self, foot_sensors: Mapping[Foot, Sequence[str]], body_weight_n: float,
@@ -162,11 +279,18 @@ class LoadEventDetector:
         self._sensors: dict[str, _Sensor] = {}
         for foot, names in self.foot_sensors.items():
             sensors = [_Sensor(name, foot, _SwingMedian(self.baseline_ns)) for name in names]
-            self._feet[foot] = _FootTrack(foot, sensors)
+            track = _FootTrack(foot, sensors)
+            for s in sensors:
+                s.track = track
+            self._feet[foot] = track
             self._sensors.update((s.name, s) for s in sensors)
+        self._tracks = list(self._feet.values())
         self._first_ns: int | None = None   # first accepted stamp of this episode
         self._newest_ns: int | None = None  # newest accepted stamp on any sensor
         self._open_issues: set[str] = set()
+        # Silence can only start once the newest stamp passes this (min over live sensors of their
+        # latest stamp + silence_ns; may be stale-low, never too high); -inf: check at the next sample.
+        self._deadline: float = -math.inf
 
     def _issue(self, issues: list[QualityIssue], key: str, stamp_ns: int, message: str,
                level: Level = "WARN", **values: str) -> None:
@@ -179,118 +303,289 @@ class LoadEventDetector:
     def _close(self, key: str) -> None:
         self._open_issues.discard(key)
 
-    # ------------------------------------------------------------------ input
-    def add(self, sensor: str, stamp_ns: int, fz: float) -> tuple[list[GaitEvent], list[QualityIssue]]:
-        """One load sample (sensor name, capture stamp ns, vertical force N): events and issues."""
+    def _sensor(self, sensor: str) -> _Sensor:
         s = self._sensors.get(sensor)
         if s is None:
             raise InputError(
                 f"unknown load sensor {sensor!r}: configured {', '.join(sorted(self._sensors))}")
-        stamp = int(stamp_ns)
-        value = float(fz)
+        return s
+
+    # ------------------------------------------------------------------ input
+    def add(self, sensor: str, stamp_ns: int, fz: float) -> tuple[list[GaitEvent], list[QualityIssue]]:
+        """One load sample (sensor name, capture stamp ns, vertical force N): events and issues."""
+        s = self._sensor(sensor)
         events: list[GaitEvent] = []
         issues: list[QualityIssue] = []
-        if not math.isfinite(value):
-            self._issue(issues, f"malformed:{sensor}", stamp,
-                        f"non-finite load {value} on {sensor} since {_seconds(stamp)} s: samples ignored",
-                        sensor=sensor)
-            return events, issues
-        self._close(f"malformed:{sensor}")
-        if s.last_ns is not None and stamp < s.last_ns:
-            previous = s.last_ns
-            self.reset()
-            issues.append(QualityIssue(
-                stamp, NODE, "WARN",
-                f"load stamps on {sensor} went backwards from {_seconds(previous)} s to "
-                f"{_seconds(stamp)} s: event detection restarted", "backwards",
-                {"sensor": sensor, "from": str(previous), "to": str(stamp)}))
-            s = self._sensors[sensor]
-        elif s.last_ns is not None and stamp == s.last_ns:
-            self._issue(issues, f"duplicate:{sensor}", stamp,
-                        f"repeated load stamp {_seconds(stamp)} s on {sensor}: sample dropped",
-                        sensor=sensor)
-            return events, issues
-        self._close(f"duplicate:{sensor}")
-        s.last_ns = stamp
-        if self._first_ns is None:
-            self._first_ns = stamp
-        self._newest_ns = stamp if self._newest_ns is None else max(self._newest_ns, stamp)
-        foot = self._feet[s.foot]
-        if foot.processed_ns is not None and stamp <= foot.processed_ns:
-            self._issue(issues, f"late:{sensor}", stamp,
-                        f"late load samples on {sensor} (stamp {_seconds(stamp)} s, {s.foot} foot "
-                        f"processed up to {_seconds(foot.processed_ns)} s) dropped", sensor=sensor)
-        else:
-            self._close(f"late:{sensor}")
-            s.queue.append((stamp, value))
-        self._update_silence(issues)
-        for track in self._feet.values():
-            self._advance(track, events)
+        self._add(s, int(stamp_ns), float(fz), events, issues)
         return events, issues
+
+    def add_many(self, sensor: str, stamps_ns: np.ndarray | Sequence[int],
+                 fz: np.ndarray | Sequence[float]) -> tuple[list[GaitEvent], list[QualityIssue]]:
+        """Consecutive samples of one sensor (stamps ns int64 (n,), forces N float64 (n,)): the events and
+        issues that ``add()`` would return for them one by one, concatenated (same order, same state)."""
+        events, issues = self._add_many(sensor, stamps_ns, fz)
+        return [e for _, e in events], [q for _, q in issues]
 
     def flush(self) -> tuple[list[GaitEvent], list[QualityIssue]]:
         """End of stream: confirms nothing new (pending candidates dropped), resets; ([], [])."""
         self.reset()
         return [], []
 
+    def _add(self, s: _Sensor, stamp: int, value: float, events: list[GaitEvent],
+             issues: list[QualityIssue]) -> None:
+        """The per-sample code (stamp int ns, value float N)."""
+        if not math.isfinite(value):
+            if s.k_malformed not in self._open_issues:
+                self._issue(issues, s.k_malformed, stamp,
+                            f"non-finite load {value} on {s.name} since {_seconds(stamp)} s: samples ignored",
+                            sensor=s.name)
+            return
+        if self._open_issues:
+            self._open_issues.discard(s.k_malformed)
+        last = s.last_ns
+        if last is not None and stamp <= last:
+            if stamp < last:
+                sensor = s.name
+                self.reset()
+                issues.append(QualityIssue(
+                    stamp, NODE, "WARN",
+                    f"load stamps on {sensor} went backwards from {_seconds(last)} s to "
+                    f"{_seconds(stamp)} s: event detection restarted", "backwards",
+                    {"sensor": sensor, "from": str(last), "to": str(stamp)}))
+                s = self._sensors[sensor]
+            else:
+                if s.k_duplicate not in self._open_issues:
+                    self._issue(issues, s.k_duplicate, stamp,
+                                f"repeated load stamp {_seconds(stamp)} s on {s.name}: sample dropped",
+                                sensor=s.name)
+                return
+        open_issues = self._open_issues
+        if open_issues:
+            open_issues.discard(s.k_duplicate)
+        s.last_ns = stamp
+        if self._first_ns is None:
+            self._first_ns = stamp
+        newest = self._newest_ns
+        if newest is None or stamp > newest:
+            self._newest_ns = stamp
+        track = s.track
+        assert track is not None
+        processed = track.processed_ns
+        if processed is not None and stamp <= processed:
+            if s.k_late not in open_issues:
+                self._issue(issues, s.k_late, stamp,
+                            f"late load samples on {s.name} (stamp {_seconds(stamp)} s, {s.foot} foot "
+                            f"processed up to {_seconds(processed)} s) dropped", sensor=s.name)
+        else:
+            if open_issues:
+                open_issues.discard(s.k_late)
+            s.qt.append(stamp)
+            s.qv.append(value)
+        if (stamp > self._deadline or s.silent) and self._update_silence(issues):
+            for t in self._tracks:  # a sensor left or joined a watermark: every foot, in order
+                self._advance(t, events)
+        else:
+            self._advance(track, events)  # nothing else changed: the other feet have nothing to do
+
+    # ------------------------------------------------------------------ batch input
+    def _add_many(self, sensor: str, stamps_ns: np.ndarray | Sequence[int],
+                  fz: np.ndarray | Sequence[float]
+                  ) -> tuple[list[tuple[int, GaitEvent]], list[tuple[int, QualityIssue]]]:
+        """add_many with, for every event and issue, the index of the sample whose add() outputs it."""
+        self._sensor(sensor)
+        stamps = np.array(stamps_ns, dtype=np.int64).reshape(-1)   # copies: queued samples keep them
+        values = np.array(fz, dtype=np.float64).reshape(-1)
+        if len(stamps) != len(values):
+            raise InputError(f"add_many on {sensor}: {len(stamps)} stamps but {len(values)} values")
+        return self._add_arrays(sensor, stamps, values)
+
+    def _add_arrays(self, sensor: str, stamps: np.ndarray, values: np.ndarray
+                    ) -> tuple[list[tuple[int, GaitEvent]], list[tuple[int, QualityIssue]]]:
+        """_add_many on arrays the detector may keep (int64, float64, same length, sensor known)."""
+        out_events: list[tuple[int, GaitEvent]] = []
+        out_issues: list[tuple[int, QualityIssue]] = []
+        n = len(stamps)
+        if n == 0:
+            return out_events, out_issues
+        stl: list[int] = stamps.tolist()
+        vl: list[float] = values.tolist()
+        # Samples a clean run cannot continue through: non-finite, or stamp not above the previous one.
+        finite = np.isfinite(values)
+        increasing = stamps[1:] > stamps[:-1]
+        brk: list[int] = []
+        if not (finite.all() and increasing.all()):
+            breaks = ~finite
+            breaks[1:] |= ~increasing
+            brk = np.flatnonzero(breaks).tolist()
+        events: list[GaitEvent] = []
+        issues: list[QualityIssue] = []
+        at: list[int] = []
+        i = 0
+        while i < n:
+            s = self._sensors[sensor]   # a reset replaces the sensor objects
+            end = self._run_end(s, stl, brk, i, n)
+            if end - i >= _MIN_RUN:
+                self._bulk_run(s, stl, vl, stamps, values, i, end, events, at)
+                for g, e in zip(at, events):   # output by the add() of the first sample reaching g
+                    out_events.append((bisect_left(stl, g, i, end - 1), e))
+                events.clear()
+                at.clear()
+                i = end
+                continue
+            if end <= i:
+                end = i + 1
+            for k in range(i, end):
+                s = self._sensors[sensor]
+                self._add(s, stl[k], vl[k], events, issues)
+                if events:
+                    out_events.extend((k, e) for e in events)
+                    events.clear()
+                if issues:
+                    out_issues.extend((k, q) for q in issues)
+                    issues.clear()
+            i = end
+        return out_events, out_issues
+
+    def _run_end(self, s: _Sensor, stl: list[int], brk: list[int], i: int, n: int) -> int:
+        """End (exclusive) of the clean run from sample i: samples whose add() would only queue them
+        and advance their foot (finite, increasing, not late, no silence check due, sensor live)."""
+        stamp = stl[i]
+        if s.silent or self._first_ns is None or stamp > self._deadline:
+            return i
+        if s.last_ns is not None and stamp <= s.last_ns:
+            return i
+        track = s.track
+        assert track is not None
+        if track.processed_ns is not None and stamp <= track.processed_ns:
+            return i
+        b = bisect_right(brk, i - 1)   # first break at or after i
+        if b < len(brk) and brk[b] == i:
+            return i                   # sample i itself is not finite (or not increasing)
+        end = brk[b] if b < len(brk) else n
+        if stl[end - 1] > self._deadline:
+            end = bisect_right(stl, self._deadline, i, end)   # increasing within the run
+        return end
+
+    def _bulk_run(self, s: _Sensor, stl: list[int], vl: list[float], stamps: np.ndarray,
+                  values: np.ndarray, i: int, end: int, events: list[GaitEvent], at: list[int]) -> None:
+        """add() of samples i..end-1 of a clean run: queue them, then process their foot."""
+        open_issues = self._open_issues
+        if open_issues:
+            open_issues.discard(s.k_malformed)
+            open_issues.discard(s.k_duplicate)
+            open_issues.discard(s.k_late)
+        last = stl[end - 1]
+        s.last_ns = last
+        if self._newest_ns is None or last > self._newest_ns:
+            self._newest_ns = last
+        s.extend(stl[i:end], vl[i:end], stamps[i:end], values[i:end])
+        assert s.track is not None
+        self._advance_bulk(s.track, events, at)
+
     # ------------------------------------------------------------------ silence / watermark
-    def _update_silence(self, issues: list[QualityIssue]) -> None:
-        assert self._newest_ns is not None and self._first_ns is not None
+    def _update_silence(self, issues: list[QualityIssue]) -> bool:
+        """Silent flags from the lags behind the newest stamp; True when one changed. Sets the deadline."""
+        newest, first = self._newest_ns, self._first_ns
+        assert newest is not None and first is not None
+        silence = self.silence_ns
+        changed = False
+        deadline: float = math.inf
         for s in self._sensors.values():
-            since = s.last_ns if s.last_ns is not None else self._first_ns
-            silent = self._newest_ns - since > self.silence_ns
+            since = s.last_ns if s.last_ns is not None else first
+            silent = newest - since > silence
             if silent and not s.silent:
                 s.silent = True
+                changed = True
                 what = "" if s.last_ns is not None else " (no sample yet)"
-                self._issue(issues, f"silent:{s.name}", self._newest_ns,
+                self._issue(issues, s.k_silent, newest,
                             f"load sensor {s.name} silent since {_seconds(since)} s{what}",
                             sensor=s.name, since=str(since))
             elif not silent and s.silent:
                 s.silent = False
-                self._close(f"silent:{s.name}")
+                changed = True
+                self._close(s.k_silent)
+            if not silent and since + silence < deadline:
+                deadline = since + silence
+        self._deadline = deadline
+        return changed
 
     @staticmethod
     def _watermark(track: _FootTrack) -> int | None:
         """Newest stamp up to which the foot can be processed: min latest stamp of live sensors."""
-        live = [s for s in track.sensors if not s.silent]
+        mark: int | None = None
+        live = False
+        for s in track.sensors:
+            if not s.silent:
+                t = s.last_ns
+                if t is None:
+                    return None  # a live sensor has not spoken yet
+                if not live or t < mark:  # type: ignore[operator]
+                    mark = t
+                live = True
         if live:
-            stamps = [s.last_ns for s in live]
-            if any(t is None for t in stamps):
-                return None  # a live sensor has not spoken yet
-        else:  # every sensor silent: keep the foot's own stamp order among them
-            stamps = [s.last_ns for s in track.sensors if s.last_ns is not None]
-        known = [t for t in stamps if t is not None]
+            return mark
+        # every sensor silent: keep the foot's own stamp order among them
+        known = [s.last_ns for s in track.sensors if s.last_ns is not None]
         return min(known) if known else None
 
     # ------------------------------------------------------------------ processing
-    def _advance(self, track: _FootTrack, events: list[GaitEvent]) -> None:
-        """Process the foot's queued samples up to its watermark, stamp groups in order."""
+    def _advance(self, track: _FootTrack, events: list[GaitEvent], at: list[int] | None = None) -> None:
+        """Process the foot's queued samples up to its watermark, stamp groups in order. With `at`, the
+        stamp of the group that output each event is appended to it."""
         mark = self._watermark(track)
         if mark is None:
             return
+        sensors = track.sensors
+        if len(sensors) == 1:
+            s = sensors[0]
+            qt, qv, qh = s.qt, s.qv, s.qh
+            n = len(qt)
+            while qh < n and qt[qh] <= mark:
+                stamp = qt[qh]
+                k = len(events)
+                self._process_group(track, stamp, [(s, qv[qh])], events)
+                if at is not None and len(events) > k:
+                    at.extend([stamp] * (len(events) - k))
+                qh += 1
+            if qh > s.qh:
+                s.consume(qh - s.qh)
+            return
         while True:
-            heads = [s.queue[0][0] for s in track.sensors if s.queue and s.queue[0][0] <= mark]
-            if not heads:
+            stamp: int | None = None
+            for s in sensors:
+                if s.qh < len(s.qt):
+                    t = s.qt[s.qh]
+                    if t <= mark and (stamp is None or t < stamp):
+                        stamp = t
+            if stamp is None:
                 return
-            stamp = min(heads)
             group: list[tuple[_Sensor, float]] = []
-            for s in track.sensors:
-                if s.queue and s.queue[0][0] == stamp:
-                    _, raw = s.queue.popleft()
-                    s.held_ns = stamp
-                    s.held_n = raw - s.baseline.value
-                    group.append((s, raw))
-            was_swing = track.in_swing
-            previous_ns = track.processed_ns
-            track.processed_ns = stamp
-            load = self._foot_load(track, stamp)
-            if load is not None:
-                self._evaluate(track, stamp, load, events)
-            if was_swing and track.in_swing and previous_ns is not None:
+            for s in sensors:
+                if s.qh < len(s.qt) and s.qt[s.qh] == stamp:
+                    group.append((s, s.qv[s.qh]))
+                    s.consume(1)
+            k = len(events)
+            self._process_group(track, stamp, group, events)
+            if at is not None and len(events) > k:
+                at.extend([stamp] * (len(events) - k))
+
+    def _process_group(self, track: _FootTrack, stamp: int, group: list[tuple[_Sensor, float]],
+                       events: list[GaitEvent]) -> None:
+        """One stamp group (the foot's samples at `stamp`, in sensor order, raw N)."""
+        for s, raw in group:
+            s.held_ns = stamp
+            s.held_n = raw - s.baseline.value
+        was_swing = track.state == "unloaded" and track.candidate is None
+        previous_ns = track.processed_ns
+        track.processed_ns = stamp
+        load = self._foot_load(track, stamp)
+        if load is not None:
+            self._evaluate(track, stamp, load, events)
+        if track.state == "unloaded" and track.candidate is None:
+            if was_swing and previous_ns is not None:
                 track.swing_clock_ns += stamp - previous_ns
-            if track.in_swing:
-                for s, raw in group:
-                    s.baseline.add(track.swing_clock_ns, raw)
+            for s, raw in group:
+                s.baseline.add(track.swing_clock_ns, raw)
 
     def _foot_load(self, track: _FootTrack, stamp: int) -> float | None:
         """Sum of the foot's held corrected values at `stamp` (N); None while incomplete."""
@@ -316,12 +611,14 @@ class LoadEventDetector:
                 track.state = "unloaded"
             return
         if track.candidate is None:
-            if track.state == "unloaded" and load > self.on_n:
+            if track.state == "unloaded":
+                if load <= self.on_n:
+                    return
                 track.candidate = ("heel_contact", _crossing(prev, stamp, load, self.on_n))
-            elif track.state == "loaded" and load < self.off_n:
+            else:
+                if load >= self.off_n:
+                    return
                 track.candidate = ("toe_off", _crossing(prev, stamp, load, self.off_n))
-        if track.candidate is None:
-            return
         kind, crossing_ns = track.candidate
         if kind == "heel_contact":
             if load < self.off_n:
@@ -337,6 +634,171 @@ class LoadEventDetector:
                 track.candidate = None
                 track.state = "unloaded"
                 events.append(GaitEvent(crossing_ns, track.name, kind, "load"))
+
+    # ------------------------------------------------------------------ bulk processing
+    def _advance_bulk(self, track: _FootTrack, events: list[GaitEvent], at: list[int]) -> None:
+        """``_advance`` (events, and their groups' stamps in `at`), vectorised.
+
+        Stamp groups are processed one by one with the per-sample code (``_process_group``) where the
+        foot's state may change; in between, a stretch of groups in which it provably cannot is applied
+        at once. Per state, the next group where something may happen is found with numpy from the
+        exact summed loads (the same float operations in the same order as ``_foot_load``):
+        unknown: load > on or < off; loaded: load < off; toe-off candidate: load > on or confirmation
+        due; contact candidate: load < off or confirmation due. In swing the baselines move with every
+        sample, so the test uses an upper bound of the load (raw minus the smallest value any of the
+        sensor's medians can take, which IEEE subtraction and addition keep an upper bound); the
+        stretch is then applied with the exact medians (``_SwingMedian.add_many``). A stretch leaves
+        held values, previous load, processed stamp, swing clock and baselines exactly as the
+        per-sample code would.
+        """
+        mark = self._watermark(track)
+        if mark is None:
+            return
+        sensors = track.sensors
+        counts = [bisect_right(s.qt, mark, s.qh) - s.qh for s in sensors]
+        if sum(counts) < _MIN_BULK or (self.baseline_ns <= 0 and track.in_swing):
+            self._advance(track, events, at)
+            return
+        ns = len(sensors)
+        with_data = [k for k in range(ns) if counts[k]]
+        tl: list[list[int]] = [s.qt[s.qh:s.qh + c] for s, c in zip(sensors, counts)]
+        vl: list[list[float]] = [s.qv[s.qh:s.qh + c] for s, c in zip(sensors, counts)]
+        arrays = {k: sensors[k].pending_arrays(counts[k]) for k in with_data}
+        groups = arrays[with_data[0]][0]
+        for k in with_data[1:]:
+            if tl[k] != tl[with_data[0]]:
+                merged = np.concatenate((groups, arrays[k][0]))
+                merged.sort()
+                groups = merged[np.concatenate(([True], merged[1:] != merged[:-1]))]
+        gl: list[int] = groups.tolist()
+        n_groups = len(gl)
+        last_group_ns = gl[-1]
+        silence, on_n, off_n = self.silence_ns, self.on_n, self.off_n
+        # Per sensor with queued samples: pos[g] = index of its newest sample at or before group g
+        # (-1: none yet), the raw value and the age of that sample at each group, and whether a value
+        # may go stale (older than silence_ns at some group) during these groups.
+        pos: dict[int, np.ndarray] = {}
+        raw_at: dict[int, np.ndarray] = {}
+        age_at: dict[int, np.ndarray] = {}
+        may_stale: dict[int, bool] = {}
+        for k in with_data:
+            ta, va = arrays[k]
+            p = np.searchsorted(ta, groups, "right") - 1
+            pc = np.maximum(p, 0)
+            pos[k] = p
+            raw_at[k] = va[pc]
+            age_at[k] = groups - ta[pc]
+            held = sensors[k].held_ns
+            may_stale[k] = (held is None or tl[k][0] - held > silence or last_group_ns - tl[k][-1] > silence
+                            or (len(ta) > 1 and int((ta[1:] - ta[:-1]).max()) > silence))
+        cur = [0] * ns          # next unprocessed sample of each sensor
+        gi = 0
+        one_by_one = 0
+        while gi < n_groups:
+            if one_by_one > 0 or any(s.held_ns is None and not s.silent for s in sensors):
+                g = gl[gi]
+                group: list[tuple[_Sensor, float]] = []
+                for k in with_data:
+                    c = cur[k]
+                    if c < counts[k] and tl[k][c] == g:
+                        group.append((sensors[k], vl[k][c]))
+                        cur[k] = c + 1
+                n_events = len(events)
+                self._process_group(track, g, group, events)
+                if len(events) > n_events:
+                    at.extend([g] * (len(events) - n_events))
+                gi += 1
+                one_by_one -= 1
+                continue
+            # ---- loads of groups gi.. (exact; in swing an upper bound)
+            swing = track.state == "unloaded" and track.candidate is None
+            stamps = groups[gi:]
+            load = np.zeros(n_groups - gi)
+            for k in range(ns):
+                s = sensors[k]
+                if counts[k] and cur[k] < counts[k]:
+                    if swing:
+                        floor = min(s.baseline.lower_bound(), min(vl[k][cur[k]:]))
+                        hv = raw_at[k][gi:] - floor
+                    else:
+                        hv = raw_at[k][gi:] - s.baseline.value
+                    # groups before the sensor's next sample use its held value (pos is sorted)
+                    old = int(np.searchsorted(pos[k], cur[k])) - gi
+                    if may_stale[k]:
+                        age = age_at[k][gi:]
+                        if old > 0:
+                            age = age.copy()
+                            if s.held_ns is None:   # silent, never heard from: 0 N
+                                age[:old] = silence + 1
+                            else:
+                                age[:old] = stamps[:old] - s.held_ns
+                        if old > 0 and s.held_ns is not None:
+                            hv[:old] = s.held_n
+                        load = np.where(age <= silence, load + hv, load)
+                    else:
+                        if old > 0:
+                            hv[:old] = s.held_n
+                        load += hv
+                elif s.held_ns is not None:
+                    if last_group_ns - s.held_ns <= silence:
+                        load += s.held_n
+                    else:
+                        load = np.where(stamps - s.held_ns <= silence, load + s.held_n, load)
+            # ---- first group where the state may change
+            cand = track.candidate
+            if track.state == "unknown":
+                hit = (load > on_n) | (load < off_n)
+            elif swing:
+                hit = ~(load <= on_n)
+            elif cand is None:
+                hit = load < off_n
+            elif cand[0] == "toe_off":
+                hit = (load > on_n) | (stamps - cand[1] >= self.min_swing_ns)
+            else:
+                hit = (load < off_n) | (stamps - cand[1] >= self.min_contact_ns)
+            first = int(hit.argmax())
+            quiet = first if hit[first] else len(hit)
+            if quiet:
+                self._apply_stretch(track, swing, gl[gi + quiet - 1], with_data, pos, gi + quiet - 1,
+                                    cur, tl, vl)
+            gi += quiet
+            one_by_one = 1 if quiet >= _SHORT else _BURST
+        for k, s in enumerate(sensors):
+            if cur[k]:
+                s.consume(cur[k])
+
+    def _apply_stretch(self, track: _FootTrack, swing: bool, last_stamp: int, with_data: list[int],
+                       pos: dict[int, np.ndarray], last_group: int, cur: list[int],
+                       tl: list[list[int]], vl: list[list[float]]) -> None:
+        """Apply the groups up to `last_group` (stamp `last_stamp`) of a stretch in which the state does
+        not change: what ``_process_group`` would do for each of them."""
+        sensors = track.sensors
+        if swing:
+            p0, clock0 = track.processed_ns, track.swing_clock_ns
+            assert p0 is not None   # the state was decided at an earlier group
+            offset = clock0 - p0
+            for k in with_data:
+                end, c = int(pos[k][last_group]) + 1, cur[k]
+                if end > c:
+                    s = sensors[k]
+                    ts, vs = tl[k][c:end], vl[k][c:end]
+                    before = s.baseline.add_many([offset + t for t in ts], vs)
+                    s.held_ns = ts[-1]
+                    s.held_n = vs[-1] - before
+                    cur[k] = end
+            track.swing_clock_ns = clock0 + (last_stamp - p0)
+        else:
+            for k in with_data:
+                end = int(pos[k][last_group]) + 1
+                if end > cur[k]:
+                    s = sensors[k]
+                    s.held_ns = tl[k][end - 1]
+                    s.held_n = vl[k][end - 1] - s.baseline.value
+                    cur[k] = end
+        track.processed_ns = last_stamp
+        load = self._foot_load(track, last_stamp)
+        assert load is not None
+        track.prev = (last_stamp, load)
 
 
 def _crossing(prev: tuple[int, float] | None, stamp: int, load: float, threshold: float) -> int:

@@ -4,6 +4,7 @@
 
     stage = GaitEventStage(cfg)
     events, issues = stage.add_load(topic, stamp_ns, fz)        # a foot-load sample (N)
+    events, issues = stage.add_loads(topic, stamps_ns, fz)      # consecutive samples of one topic (arrays)
     events, issues = stage.add_landmarks(stamp_ns, joints)      # (10, 3) JOINT_NAMES order (SegmentFrame.joints)
     events, issues = stage.add_reference(event)                 # an annotated GaitEvent (source 'reference')
     events, issues = stage.flush()                              # end of input
@@ -35,6 +36,13 @@ for any interleaving in which no stream runs more than silence_s ahead of anothe
 in stamp order). An event that arrives behind the released watermark (a source resuming after a
 silence with older data) is dropped with a WARN, never output out of order. ``flush()`` confirms
 nothing, as the detectors (live nodes never see the end of a stream, so live and offline agree).
+
+``add_loads(topic, stamps_ns, fz)`` (offline converter) returns exactly what ``add_load`` would for the
+same samples one by one (same events and issues, same order, same state afterwards): the load detector
+takes the chunk in bulk (LoadEventDetector.add_many), and the stage's own per-sample bookkeeping
+(latest stamps, coverage, release, cross-check) runs per sample only at samples where something can
+happen (the detector outputs, a held event or a pending cross-check becomes due, a stamp goes back);
+in between it is applied at once.
 """
 from __future__ import annotations
 
@@ -42,6 +50,7 @@ import bisect
 import heapq
 import math
 from collections import deque
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -56,6 +65,7 @@ COVER_S = 0.05
 #: A kinematic event is paired with the load event of the same foot and kind within this window (s).
 PAIR_WINDOW_S = 0.2
 _INF = 2 ** 62
+_FORGET_NS = 10 * NS_PER_S   # coverage older than this behind the horizon is forgotten
 
 
 def _ns(seconds: float) -> int:
@@ -78,6 +88,21 @@ class _Coverage:
         else:
             self.starts.append(stamp)
             self.ends.append(stamp)
+
+    def add_sorted(self, stamps: list[int]) -> None:
+        """``add()`` each of these non-decreasing stamps in turn."""
+        ends = self.ends
+        if ends:
+            stamps = stamps[bisect.bisect_right(stamps, ends[-1]):]   # already covered
+            if not stamps:
+                return
+            gap = 2 * self.cover_ns
+            if stamps[0] - ends[-1] <= gap and (len(stamps) == 1 or stamps[-1] - stamps[0] <= gap
+                                                 or max(np.diff(stamps)) <= gap):
+                ends[-1] = stamps[-1]   # one interval extended
+                return
+        for t in stamps:
+            self.add(t)
 
     def covers(self, t: int) -> bool:
         i = bisect.bisect_right(self.starts, t + self.cover_ns) - 1
@@ -110,6 +135,7 @@ class GaitEventStage:
         self.load_delay_ns = _ns(max(ev.min_contact_s, ev.min_swing_s)) + 1
         self.pair_ns = _ns(PAIR_WINDOW_S)
         self.topic_foot = {t: f for f, ts in self.foot_topics.items() for t in ts}
+        self._topics = list(self.topic_foot)
         self.reset()
 
     @property
@@ -125,6 +151,7 @@ class GaitEventStage:
         self._landmark_last: int | None = None
         self._newest: int | None = None
         self._coverage = {f: _Coverage(_ns(COVER_S)) for f in ("left", "right")}
+        self._coverages = list(self._coverage.values())
         self._held: list[tuple[int, int, int, GaitEvent]] = []  # (stamp, source rank, seq, event)
         self._seq = 0
         self._released_ns: int | None = None
@@ -135,20 +162,41 @@ class GaitEventStage:
     def add_load(self, topic: str, stamp_ns: int, fz: float) -> tuple[list[GaitEvent], list[QualityIssue]]:
         """One foot-load sample (topic, capture stamp ns, vertical load N)."""
         stamp = int(stamp_ns)
-        issues = self._check_backwards(self._topic_last.get(topic), stamp, f"load topic {topic}")
+        last = self._topic_last.get(topic)
+        issues = [] if last is None or stamp >= last else self._check_backwards(last, stamp, f"load topic {topic}")
         new, more = self.load.add(topic, stamp, fz)
-        events = list(new)
-        issues += more
-        if math.isfinite(float(fz)):
-            last = self._topic_last.get(topic)
-            if last is None or stamp > last:
-                self._topic_last[topic] = stamp
-            self._coverage[self.topic_foot[topic]].add(stamp)
-        self._bump(stamp)
-        for e in events:
-            self._load_events.append(e)
-            self._hold(e, 0, issues)
-        return self._release(issues)
+        if more:
+            issues += more
+        return self._after_load(topic, stamp, math.isfinite(float(fz)), new, issues)
+
+    def add_loads(self, topic: str, stamps_ns: np.ndarray | Sequence[int],
+                  fz: np.ndarray | Sequence[float]) -> tuple[list[GaitEvent], list[QualityIssue]]:
+        """Consecutive samples of one load topic (stamps ns int64 (n,), loads N float64 (n,)): exactly
+        what ``add_load`` returns for them one by one, concatenated (same order, same state after)."""
+        self.load._sensor(topic)   # InputError for an unknown topic, as add_load
+        stamps = np.array(stamps_ns, dtype=np.int64).reshape(-1)
+        values = np.array(fz, dtype=np.float64).reshape(-1)
+        if len(stamps) != len(values):
+            raise ValueError(f"add_loads on {topic}: {len(stamps)} stamps but {len(values)} values")
+        events: list[GaitEvent] = []
+        issues: list[QualityIssue] = []
+        n = len(stamps)
+        if n == 0:
+            return events, issues
+        finite = np.isfinite(values)
+        ordered = bool((stamps[1:] >= stamps[:-1]).all())
+        i = 0
+        while i < n:
+            end = self._forward_end(topic, stamps, finite, i, ordered)
+            if end == i:   # stamp i goes back: the per-sample code (resets the stage)
+                out, more = self.add_load(topic, int(stamps[i]), float(values[i]))
+                events += out
+                issues += more
+                i += 1
+            else:
+                self._add_loads_forward(topic, stamps[i:end], values[i:end], finite[i:end], events, issues)
+                i = end
+        return events, issues
 
     def add_landmarks(self, stamp_ns: int, joints: np.ndarray) -> tuple[list[GaitEvent], list[QualityIssue]]:
         """One landmark frame (capture stamp ns, joints (10, 3) in records.JOINT_NAMES order)."""
@@ -182,6 +230,149 @@ class GaitEventStage:
                              f"{what} stamps went backwards from {format_time_ns(last)} s to "
                              f"{format_time_ns(stamp)} s: gait-event detection restarted", "backwards")]
 
+    def _after_load(self, topic: str, stamp: int, finite: bool, new: list[GaitEvent],
+                    issues: list[QualityIssue]) -> tuple[list[GaitEvent], list[QualityIssue]]:
+        """add_load after the detector: latest stamp, coverage, merge and release."""
+        if finite:
+            last = self._topic_last.get(topic)
+            if last is None or stamp > last:
+                self._topic_last[topic] = stamp
+            self._coverage[self.topic_foot[topic]].add(stamp)
+        if self._newest is None or stamp > self._newest:
+            self._newest = stamp
+        for e in new:
+            self._load_events.append(e)
+            self._hold(e, 0, issues)
+        return self._release(issues)
+
+    # ------------------------------------------------------------------ batch of load samples
+    def _forward_end(self, topic: str, stamps: np.ndarray, finite: np.ndarray, i: int, ordered: bool) -> int:
+        """First sample from i whose stamp is below the topic's latest finite stamp before it (add_load
+        would reset the stage there), or len(stamps)."""
+        last = self._topic_last.get(topic)
+        if ordered and (last is None or int(stamps[i]) >= last):
+            return len(stamps)
+        floor = np.iinfo(np.int64).min
+        latest = np.maximum.accumulate(np.where(finite[i:], stamps[i:], floor))
+        before = np.empty_like(latest)
+        before[0] = floor if last is None else last
+        before[1:] = latest[:-1] if last is None else np.maximum(latest[:-1], last)
+        back = np.flatnonzero(stamps[i:] < before)
+        return i + int(back[0]) if len(back) else len(stamps)
+
+    def _add_loads_forward(self, topic: str, stamps: np.ndarray, values: np.ndarray, finite: np.ndarray,
+                           events: list[GaitEvent], issues: list[QualityIssue]) -> None:
+        """add_load of samples none of which goes back (see _forward_end)."""
+        det_events, det_issues = self.load._add_arrays(topic, stamps, values)
+        stl: list[int] = stamps.tolist()
+        fin: list[bool] = finite.tolist()
+        at_events: dict[int, list[GaitEvent]] = {}
+        at_issues: dict[int, list[QualityIssue]] = {}
+        for k, e in det_events:
+            at_events.setdefault(k, []).append(e)
+        for k, q in det_issues:
+            at_issues.setdefault(k, []).append(q)
+        n = len(stl)
+        a = 0
+        for k in sorted(set(at_events) | set(at_issues)) + [n]:
+            self._quiet_loads(topic, stl, fin, stamps, a, k, events, issues)
+            if k < n:
+                out, more = self._after_load(topic, stl[k], fin[k], at_events.get(k, []),
+                                             list(at_issues.get(k, [])))
+                events += out
+                issues += more
+            a = k + 1
+
+    def _quiet_loads(self, topic: str, stl: list[int], fin: list[bool], stamps: np.ndarray, a: int, b: int,
+                     events: list[GaitEvent], issues: list[QualityIssue]) -> None:
+        """add_load bookkeeping of samples a..b-1, for which the detector output nothing: per sample only
+        where a held event or a pending cross-check becomes due, at once in between."""
+        while a < b:
+            if not self._held and not self._to_check:
+                self._apply_quiet(topic, stl, fin, a, b)
+                return
+            due = self._first_due(topic, stl, fin, stamps, a, b)
+            if due is None:   # a source's liveness changes in between: one by one
+                for k in range(a, b):
+                    out, more = self._after_load(topic, stl[k], fin[k], [], [])
+                    events += out
+                    issues += more
+                return
+            if due > a:
+                self._apply_quiet(topic, stl, fin, a, due)
+            if due < b:
+                out, more = self._after_load(topic, stl[due], fin[due], [], [])
+                events += out
+                issues += more
+            a = due + 1
+
+    def _apply_quiet(self, topic: str, stl: list[int], fin: list[bool], a: int, b: int) -> None:
+        """``_after_load`` of samples a..b-1 known to release nothing and cross-check nothing: the state
+        they leave (latest stamp, coverage, newest stamp, pruning as of the last one)."""
+        if a >= b:
+            return
+        part = stl[a:b]
+        finite = part if all(fin[a:b]) else [t for t, f in zip(part, fin[a:b]) if f]
+        if finite:
+            # no stamp goes back here: the finite stamps are non-decreasing
+            last = self._topic_last.get(topic)
+            if last is None or finite[-1] > last:
+                self._topic_last[topic] = finite[-1]
+            self._coverage[self.topic_foot[topic]].add_sorted(finite)
+        newest = max(part)
+        if self._newest is None or newest > self._newest:
+            self._newest = newest
+        self._prune()
+
+    def _first_due(self, topic: str, stl: list[int], fin: list[bool], stamps: np.ndarray, a: int, b: int
+                   ) -> int | None:
+        """First sample in a..b-1 at which a held event is released or a cross-check runs (b: none),
+        given that every source's liveness is constant over them; None if it is not (or a sample is not
+        finite)."""
+        if not all(fin[a:b]):
+            return None
+        silence, delay = self.silence_ns, self.load_delay_ns
+        first, end = stl[a], stl[b - 1]
+        newest0 = self._newest
+        newest_first = first if newest0 is None or first > newest0 else newest0
+        newest_end = end if newest0 is None or end > newest0 else newest0
+        # this topic: its latest stamp is the sample's own; live iff newest0 - stamp <= silence
+        if newest0 is not None and newest0 - first > silence:
+            return None
+        others = _INF   # min over the other live topics of latest - delay (constant here)
+        for t in self._topics:
+            if t == topic:
+                continue
+            last = self._topic_last.get(t)
+            if last is None:
+                continue
+            if newest_end - last <= silence:
+                others = min(others, last - delay)
+            elif newest_first - last <= silence:
+                return None   # goes silent in between
+        kin = _INF
+        if self.source in ("kinematic", "auto") and self._landmark_last is not None:
+            if newest_end - self._landmark_last <= silence:
+                mark = self.kinematic.watermark_ns
+                kin = mark if mark is not None else -_INF
+            elif newest_first - self._landmark_last <= silence:
+                return None
+        # load watermark at sample k: min(others, stamp_k - delay) (this topic is live, so never _INF)
+        section = stamps[a:b]
+        due = b
+        if self._held and self.source != "reference":
+            h = self._held[0][0]
+            if self.source == "kinematic":
+                if h <= kin:
+                    due = a
+            elif h <= others and (self.source == "load" or h <= kin):
+                due = min(due, a + int(np.searchsorted(section, h + delay, "left")))
+        if self._to_check:
+            c = self._to_check[0].stamp_ns + self.pair_ns
+            if c <= others:
+                due = min(due, a + int(np.searchsorted(section, c + delay, "left")))
+        return due
+
     # ------------------------------------------------------------------ merge
     def _bump(self, stamp: int) -> None:
         self._newest = stamp if self._newest is None else max(self._newest, stamp)
@@ -191,9 +382,16 @@ class GaitEventStage:
 
     def _load_watermark(self) -> int:
         """No load event released later has a stamp <= this (live load topics only)."""
-        marks = [self._topic_last[t] - self.load_delay_ns for t in self.topic_foot
-                 if self._live(self._topic_last.get(t))]
-        return min(marks) if marks else _INF
+        newest = self._newest
+        if newest is None:
+            return _INF
+        mark: int | None = None
+        silence, delay = self.silence_ns, self.load_delay_ns
+        for t in self._topics:
+            last = self._topic_last.get(t)
+            if last is not None and newest - last <= silence and (mark is None or last - delay < mark):
+                mark = last - delay
+        return _INF if mark is None else mark
 
     def _kinematic_watermark(self) -> int:
         if not self._live(self._landmark_last):
@@ -236,37 +434,47 @@ class GaitEventStage:
         self._seq += 1
 
     def _release(self, issues: list[QualityIssue]) -> tuple[list[GaitEvent], list[QualityIssue]]:
-        mark = self._output_watermark()
         out: list[GaitEvent] = []
-        while self._held and self._held[0][0] <= mark:
-            e = heapq.heappop(self._held)[3]
-            if self._wanted(e):
-                out.append(e)
-                self._released_ns = e.stamp_ns
+        if self._held:
+            mark = self._output_watermark()
+            while self._held and self._held[0][0] <= mark:
+                e = heapq.heappop(self._held)[3]
+                if self._wanted(e):
+                    out.append(e)
+                    self._released_ns = e.stamp_ns
         self._cross_check(issues)
         return out, issues
 
     def _cross_check(self, issues: list[QualityIssue]) -> None:
         """Pair kinematic events with load events once the load stream has passed them."""
-        mark = self._load_watermark()
-        while self._to_check and (mark == _INF or self._to_check[0].stamp_ns + self.pair_ns <= mark):
-            k = self._to_check.popleft()
-            best: GaitEvent | None = None
-            for e in self._load_events:
-                if e.foot == k.foot and e.kind == k.kind and abs(e.stamp_ns - k.stamp_ns) <= self.pair_ns:
-                    if best is None or abs(e.stamp_ns - k.stamp_ns) < abs(best.stamp_ns - k.stamp_ns):
-                        best = e
-            if best is not None and abs(best.stamp_ns - k.stamp_ns) > self.tolerance_ns:
-                dt_ms = (k.stamp_ns - best.stamp_ns) / 1e6
-                issues.append(QualityIssue(
-                    max(k.stamp_ns, best.stamp_ns), NODE, "WARN",
-                    f"load and kinematic {k.kind} of the {k.foot} foot disagree by {abs(dt_ms):.0f} ms "
-                    f"(load {format_time_ns(best.stamp_ns)} s, kinematic {format_time_ns(k.stamp_ns)} s; "
-                    f"limit {self.tolerance_ns / 1e6:.0f} ms)", key="",
-                    values={"foot": k.foot, "kind": k.kind, "load_time": format_time_ns(best.stamp_ns),
-                            "kinematic_time": format_time_ns(k.stamp_ns), "difference_s": f"{dt_ms / 1000:.3f}"}))
+        if self._to_check:
+            mark = self._load_watermark()
+            while self._to_check and (mark == _INF or self._to_check[0].stamp_ns + self.pair_ns <= mark):
+                k = self._to_check.popleft()
+                best: GaitEvent | None = None
+                for e in self._load_events:
+                    if e.foot == k.foot and e.kind == k.kind and abs(e.stamp_ns - k.stamp_ns) <= self.pair_ns:
+                        if best is None or abs(e.stamp_ns - k.stamp_ns) < abs(best.stamp_ns - k.stamp_ns):
+                            best = e
+                if best is not None and abs(best.stamp_ns - k.stamp_ns) > self.tolerance_ns:
+                    dt_ms = (k.stamp_ns - best.stamp_ns) / 1e6
+                    issues.append(QualityIssue(
+                        max(k.stamp_ns, best.stamp_ns), NODE, "WARN",
+                        f"load and kinematic {k.kind} of the {k.foot} foot disagree by {abs(dt_ms):.0f} ms "
+                        f"(load {format_time_ns(best.stamp_ns)} s, kinematic {format_time_ns(k.stamp_ns)} s; "
+                        f"limit {self.tolerance_ns / 1e6:.0f} ms)", key="",
+                        values={"foot": k.foot, "kind": k.kind, "load_time": format_time_ns(best.stamp_ns),
+                                "kinematic_time": format_time_ns(k.stamp_ns),
+                                "difference_s": f"{dt_ms / 1000:.3f}"}))
+        self._prune()
+
+    def _prune(self) -> None:
+        """Forget load events no cross-check can pair any more, and old coverage."""
         horizon = (self._to_check[0].stamp_ns if self._to_check else (self._newest or 0)) - 2 * self.pair_ns
-        while self._load_events and self._load_events[0].stamp_ns < horizon:
-            self._load_events.popleft()
-        for cov in self._coverage.values():
-            cov.forget_before(min(horizon, self._released_ns or horizon) - _ns(10.0))
+        load_events = self._load_events
+        while load_events and load_events[0].stamp_ns < horizon:
+            load_events.popleft()
+        t = min(horizon, self._released_ns or horizon) - _FORGET_NS
+        for cov in self._coverages:
+            if len(cov.starts) > 1:
+                cov.forget_before(t)
