@@ -8,12 +8,13 @@ samples come ``lag`` after their frame, carrying that frame's capture stamp.
 from __future__ import annotations
 
 from collections import deque
-from typing import Deque
+from typing import Deque, Sequence
 
 import numpy as np
+from numpy.lib.stride_tricks import as_strided
 
 from .config import Config
-from .filtering import FixedLagFilter, GapFiller, LowpassDesign
+from .filtering import LowpassDesign
 from .records import JOINT_NAMES, NS_PER_S, ComSample, GaitEvent, QualityIssue, SegmentFrame
 from .segments import segment_masses
 
@@ -21,11 +22,30 @@ _ANKLE_L = JOINT_NAMES.index("ankle_l")
 _ANKLE_R = JOINT_NAMES.index("ankle_r")
 #: Frames used to detect the marker rate from stamps when marker_rate_hz is 0.
 _RATE_FRAMES = 6
-_NAN3 = np.full(3, np.nan)
+_NAN9 = np.full(9, np.nan)
+_NAN9.setflags(write=False)
+#: add_channels: the output of a frame that released nothing (shared, never appended to).
+_NOTHING: tuple[list[ComSample], list[QualityIssue]] = ([], [])
+
+
+def _entry(out: list[tuple[list[ComSample], list[QualityIssue]]],
+           t: int) -> tuple[list[ComSample], list[QualityIssue]]:
+    """The (samples, issues) lists of frame t of an add_channels result, created on first use."""
+    pair = out[t]
+    if pair is _NOTHING:
+        pair = out[t] = ([], [])
+    return pair
 
 
 class ComEstimator:
-    """Streaming COM estimator; ``add(frame)`` -> (ComSamples, QualityIssues)."""
+    """Streaming COM estimator; ``add(frame)`` -> (ComSamples, QualityIssues).
+
+    ``add_many(frames)`` is its batch twin (bit-identical, same samples and issues in the same
+    order). Both run one kernel: the gap bridging and fixed-lag filtering of
+    :class:`~.filtering.GapFiller` and :class:`~.filtering.FixedLagFilter` (same arithmetic: the
+    interpolation expression of GapFiller, the product ``taps_rev @ window`` of FixedLagFilter),
+    with the filter products of a whole batch taken in one stacked matmul.
+    """
 
     node = "com_estimator"
 
@@ -43,126 +63,280 @@ class ComEstimator:
         self._t0: int | None = None
         self._last_index = -1
         self._last_stamp: int | None = None
-        self._filter: FixedLagFilter | None = None
-        self._gaps: GapFiller | None = None
-        self._meta: Deque[tuple[int, bool]] = deque()  # (stamp, interpolated) per filtered sample
-        self._held: Deque[int] = deque()               # stamps of samples held by the gap filler
+        self._started = False
+        self._meta: Deque[tuple[int, bool]] = deque()  # (stamp, interpolated) of samples in the filter lag
         self._valid_out = False
         self._reported_invalid = False
+        self._clear_pushes()
         if self._fs:
             self._start(self._fs)
 
     def _start(self, fs: float) -> None:
         self._fs = fs
         self.design = LowpassDesign(fs, self.cfg.cutoff_hz, self.cfg.lag_s)
-        self._filter = FixedLagFilter(self.design, 9)
-        self._gaps = GapFiller(int(np.floor(self.cfg.max_interpolate_s * fs + 1e-9)), 9)
+        self._pos_rev = np.ascontiguousarray(self.design.taps_pos[::-1])
+        self._vel_rev = np.ascontiguousarray(self.design.taps_vel[::-1])
+        self._width = len(self._pos_rev)
+        self._lag = self._width // 2
+        self._dt_ns = NS_PER_S / fs
+        self._max_gap = int(np.floor(self.cfg.max_interpolate_s * fs + 1e-9))
+        self._started = True
+        self._reset_filter()
+        self._reset_gaps()
+
+    def _reset_filter(self) -> None:
+        """FixedLagFilter.reset: no samples pushed."""
+        self._hist = np.zeros((self._width - 1, 9))   # the newest width-1 filter rows (0 where bad)
+        self._pushed = 0
+        self._last_bad = -1                            # push index of the newest non-finite row
+
+    def _reset_gaps(self) -> None:
+        """GapFiller.reset: nothing held (held rows are discarded)."""
+        self._has_left = False
+        self._left = _NAN9
+        self._gap_held: list[int] = []   # stamps of the missing rows held while a gap is open
+        self._overflow = False
+
+    def _clear_pushes(self) -> None:
+        """Rows released to the filter but not yet filtered (the batch being processed)."""
+        self._p_stamp: list[int] = []
+        self._p_interp: list[bool] = []
+        self._p_src: list[int] = []        # >= 0: row of the batch's channel array; -1: NaN row; -2: _p_rows
+        self._p_frame: list[int] = []      # batch frame index whose input released the row
+        self._p_rows: dict[int, np.ndarray] = {}
 
     @property
     def lag_s(self) -> float:
         """Output lag (s) once the rate is known."""
-        return self.design.output_lag_s if self._filter is not None else float("nan")
+        return self.design.output_lag_s if self._started else float("nan")
 
     # -- input -------------------------------------------------------------------------
+    def channels_many(self, seg_com: np.ndarray, joints: np.ndarray) -> np.ndarray:
+        """The 9 filtered channels (T, 9) of T frames: seg_com (T, 7, 3), joints (T, 10, 3)."""
+        com = self.masses @ seg_com / self._total_mass
+        return np.concatenate([com, joints[:, _ANKLE_L], joints[:, _ANKLE_R]], axis=1)
+
     def channels(self, frame: SegmentFrame) -> np.ndarray:
         """The 9 filtered channels of a frame: body COM, left ankle, right ankle (m)."""
-        com = self.masses @ frame.seg_com / self._total_mass
-        return np.concatenate([com, frame.joints[_ANKLE_L], frame.joints[_ANKLE_R]])
+        return self.channels_many(frame.seg_com[None], frame.joints[None])[0]
 
     def add(self, frame: SegmentFrame) -> tuple[list[ComSample], list[QualityIssue]]:
         """Feed one segment frame (stamp order); returns the samples that became final."""
-        issues: list[QualityIssue] = []
-        if self._last_stamp is not None and frame.stamp_ns < self._last_stamp:
-            issues.append(QualityIssue(frame.stamp_ns, self.node, "WARN",
-                                       f"segment stamps went backwards ({self._last_stamp / NS_PER_S:.3f} s -> "
-                                       f"{frame.stamp_ns / NS_PER_S:.3f} s): COM filter reset", key="backwards"))
-            self.reset()
-        if self._last_stamp is not None and frame.stamp_ns == self._last_stamp:
-            return [], issues  # a duplicate frame carries no new information
-        self._last_stamp = frame.stamp_ns
-        x = self.channels(frame)
-        if self._filter is None:
-            self._startup.append((frame.stamp_ns, x))
-            if len(self._startup) < _RATE_FRAMES:
-                return [], issues
-            stamps = np.array([s for s, _ in self._startup])
-            dt = float(np.median(np.diff(stamps))) / NS_PER_S
-            if dt <= 0:
-                raise ValueError("cannot detect the marker rate: equal stamps")
-            self._start(1.0 / dt)
-            buffered, self._startup = self._startup, []
-            out: list[ComSample] = []
-            for stamp, xs in buffered:
-                out += self._push(stamp, xs, issues)
-            return out, issues
-        return self._push(frame.stamp_ns, x, issues), issues
+        x = self.channels_many(np.asarray(frame.seg_com, dtype=float)[None],
+                               np.asarray(frame.joints, dtype=float)[None])
+        (samples, issues), = self.add_channels([frame.stamp_ns], x)
+        return list(samples), list(issues)
 
-    def _push(self, stamp: int, x: np.ndarray, issues: list[QualityIssue]) -> list[ComSample]:
-        assert self._fs is not None and self._gaps is not None
+    def add_many(self, frames: Sequence[SegmentFrame]) -> tuple[list[ComSample], list[QualityIssue]]:
+        """Batch twin of :meth:`add`: the samples and issues of ``for f in frames: add(f)``, in order."""
+        samples: list[ComSample] = []
+        issues: list[QualityIssue] = []
+        if not frames:
+            return samples, issues
+        x = self.channels_many(np.stack([np.asarray(f.seg_com, dtype=float) for f in frames]),
+                               np.stack([np.asarray(f.joints, dtype=float) for f in frames]))
+        for s, i in self.add_channels([f.stamp_ns for f in frames], x):
+            samples += s
+            issues += i
+        return samples, issues
+
+    def add_channels(self, stamps_ns: Sequence[int],
+                     x: np.ndarray) -> list[tuple[list[ComSample], list[QualityIssue]]]:
+        """The kernel: frames given by stamps (T,) and channels (T, 9) (:meth:`channels_many`) ->
+        per frame, the (samples, issues) that ``add`` of that frame returns."""
+        x = np.asarray(x, dtype=float)
+        stamps = [int(s) for s in stamps_ns]
+        n = len(stamps)
+        out: list[tuple[list[ComSample], list[QualityIssue]]] = [_NOTHING] * n  # filled in when needed
+        if n == 0:
+            return out
+        valid = np.all(np.isfinite(x), axis=1).tolist()
+        nan_index = n  # row n of the extended channel array is all-NaN
+        self._chunk = np.concatenate([x, _NAN9[None]])
+        for t in range(n):
+            stamp = stamps[t]
+            last = self._last_stamp
+            if last is not None and stamp <= last:
+                if stamp == last:
+                    continue  # a duplicate frame carries no new information
+                self._finish(out)
+                _entry(out, t)[1].append(QualityIssue(stamp, self.node, "WARN",
+                                              f"segment stamps went backwards ({last / NS_PER_S:.3f} s -> "
+                                              f"{stamp / NS_PER_S:.3f} s): COM filter reset", key="backwards"))
+                self.reset()
+            self._last_stamp = stamp
+            if not self._started:
+                self._startup.append((stamp, x[t].copy()))
+                if len(self._startup) < _RATE_FRAMES:
+                    continue
+                st = np.array([s for s, _ in self._startup])
+                dt = float(np.median(np.diff(st))) / NS_PER_S
+                if dt <= 0:
+                    raise ValueError("cannot detect the marker rate: equal stamps")
+                self._start(1.0 / dt)
+                buffered, self._startup = self._startup, []
+                for s, row in buffered:
+                    self._push(s, -2, row, t)
+                continue
+            self._push(stamp, t if valid[t] else nan_index, None, t)
+        self._finish(out)
+        return out
+
+    def _push(self, stamp: int, src: int, row: np.ndarray | None, frame: int) -> None:
+        """ComEstimator slot logic (dropped frames become NaN slots, jitter onto a filled slot is
+        dropped), then the gap filler. src: channel row (valid, or the NaN row), or -2 with ``row``."""
         if self._t0 is None:
             self._t0 = stamp
-        dt_ns = NS_PER_S / self._fs
+        dt_ns = self._dt_ns
         index = int(round((stamp - self._t0) / dt_ns))
-        out: list[ComSample] = []
         if index <= self._last_index:
-            return out  # jitter onto an already-filled slot: keep the first
+            return  # jitter onto an already-filled slot: keep the first
         for missing in range(self._last_index + 1, index):  # dropped frames -> gaps
-            out += self._fill(self._t0 + int(round(missing * dt_ns)), np.full(9, np.nan), issues)
+            self._gap(self._t0 + int(round(missing * dt_ns)), -1, _NAN9, frame)
         self._last_index = index
-        out += self._fill(stamp, x, issues)
-        return out
+        if src == -2:
+            assert row is not None
+            if not np.all(np.isfinite(row)):
+                src, row = -1, _NAN9
+        else:
+            row = self._chunk[src]
+            if src == len(self._chunk) - 1:
+                src = -1
+        self._gap(stamp, src, row, frame)
 
-    def _fill(self, stamp: int, x: np.ndarray, issues: list[QualityIssue]) -> list[ComSample]:
-        assert self._gaps is not None
-        self._held.append(stamp)
-        out: list[ComSample] = []
-        for value, interpolated in self._gaps.push(x):
-            out += self._filt(self._held.popleft(), value, interpolated, issues)
-        return out
+    def _gap(self, stamp: int, src: int, row: np.ndarray, frame: int) -> None:
+        """GapFiller.push: src -1 is a missing row."""
+        if src == -1:
+            if not self._has_left or self._overflow:
+                self._release(stamp, -1, None, False, frame)
+                return
+            held = self._gap_held
+            held.append(stamp)
+            if len(held) > self._max_gap:
+                for s in held:
+                    self._release(s, -1, None, False, frame)
+                held.clear()
+                self._overflow = True
+            return
+        held = self._gap_held
+        if held:
+            # GapFiller's expression, so the bridged rows are bit-identical to it.
+            span = len(held) + 1
+            frac = np.arange(1, span) / span
+            filled = self._left + (row - self._left) * frac[:, None]
+            for s, r in zip(held, filled):
+                self._release(s, -2, r, True, frame)
+            held.clear()
+        self._overflow = False
+        self._left = row
+        self._has_left = True
+        self._release(stamp, src, row if src == -2 else None, False, frame)
 
-    def _filt(self, stamp: int, x: np.ndarray, interpolated: bool,
-              issues: list[QualityIssue]) -> list[ComSample]:
-        assert self._filter is not None
-        self._meta.append((stamp, interpolated))
-        result = self._filter.push(x)
-        if result is None:
-            return []
-        return [self._sample(*self._meta.popleft(), *result, issues)]
+    def _release(self, stamp: int, src: int, row: np.ndarray | None, interpolated: bool, frame: int) -> None:
+        if src == -2:
+            assert row is not None
+            self._p_rows[len(self._p_src)] = row
+        self._p_stamp.append(stamp)
+        self._p_interp.append(interpolated)
+        self._p_src.append(src)
+        self._p_frame.append(frame)
 
-    def _sample(self, stamp: int, interpolated: bool, pos: np.ndarray, vel: np.ndarray,
-                issues: list[QualityIssue]) -> ComSample:
-        com, com_v = pos[0:3], vel[0:3]
-        sample = ComSample(stamp, com, com_v, com - pos[3:6], com_v - vel[3:6],
-                           com - pos[6:9], com_v - vel[6:9], interpolated)
-        valid = sample.valid
-        if self._valid_out and not valid and not self._reported_invalid:
-            self._reported_invalid = True
-            issues.append(QualityIssue(stamp, self.node, "WARN",
-                                       f"COM invalid since {stamp / NS_PER_S:.3f} s: marker gap longer than "
-                                       f"{self.cfg.max_interpolate_s:g} s or dropped frames", key="com_invalid"))
-        if valid:
-            self._reported_invalid = False
-        self._valid_out = self._valid_out or valid
-        return sample
+    def _finish(self, out: list[tuple[list[ComSample], list[QualityIssue]]]) -> None:
+        """Filter the released rows (FixedLagFilter.push for each, the products in one stacked
+        matmul) and emit the samples that became final, each into the list of its frame."""
+        count = len(self._p_src)
+        if count == 0:
+            return
+        src = np.array(self._p_src, dtype=np.intp)
+        src[src < 0] = len(self._chunk) - 1
+        rows = self._chunk[src]
+        for k, r in self._p_rows.items():
+            rows[k] = r
+        bad = ~np.all(np.isfinite(rows), axis=1)
+        rows[bad] = 0.0
+        width, lag = self._width, self._lag
+        n0 = self._pushed
+        hist = np.concatenate([self._hist, rows])       # hist[j] is push n0 - (width - 1) + j
+        self._hist = hist[count:].copy()
+        idx = np.arange(n0, n0 + count)
+        last_bad = np.maximum.accumulate(np.where(bad, idx, -1))
+        last_bad = np.maximum(last_bad, self._last_bad)
+        self._last_bad = int(last_bad[-1])
+        self._pushed = n0 + count
+        first = max(0, lag - n0)                           # the first push that emits an output
+        meta = self._meta
+        meta.extend(zip(self._p_stamp, self._p_interp))
+        frames_of = self._p_frame
+        self._clear_pushes()
+        if first >= count:
+            return
+        windows = as_strided(hist, shape=(count, width, 9), strides=(hist.strides[0],) + hist.strides,
+                             writeable=False)[first:]
+        pos = self._pos_rev @ windows
+        vel = self._vel_rev @ windows
+        oldest = idx[first:] - width + 1
+        nan = (oldest < 0) | (last_bad[first:] >= oldest)
+        pos[nan] = np.nan
+        vel[nan] = np.nan
+        self._emit(pos, vel, [frames_of[k] for k in range(first, count)], out)
+
+    def _emit(self, pos: np.ndarray, vel: np.ndarray, frames: Sequence[int],
+              out: list[tuple[list[ComSample], list[QualityIssue]]] | None,
+              tail: list[QualityIssue] | None = None) -> list[ComSample]:
+        """ComSamples (and com_invalid issues) for filter outputs pos/vel (Q, 9), oldest first."""
+        com, com_v = pos[:, 0:3], vel[:, 0:3]
+        rel_l, rel_lv = com - pos[:, 3:6], com_v - vel[:, 3:6]
+        rel_r, rel_rv = com - pos[:, 6:9], com_v - vel[:, 6:9]
+        valid = np.all(np.isfinite(com), axis=1).tolist()
+        popleft = self._meta.popleft
+        flat: list[ComSample] = []
+        issues: list[QualityIssue]
+        for frame, ok, c, cv, rl, rlv, rr, rrv in zip(frames, valid, com, com_v, rel_l, rel_lv, rel_r, rel_rv):
+            stamp, interpolated = popleft()
+            sample = ComSample(stamp, c, cv, rl, rlv, rr, rrv, interpolated)
+            if out is not None:
+                samples, issues = _entry(out, frame)
+                samples.append(sample)
+            else:
+                flat.append(sample)
+                issues = tail if tail is not None else []
+            if ok:
+                self._reported_invalid = False
+                self._valid_out = True
+            elif self._valid_out and not self._reported_invalid:
+                self._reported_invalid = True
+                issues.append(QualityIssue(stamp, self.node, "WARN",
+                                           f"COM invalid since {stamp / NS_PER_S:.3f} s: marker gap longer than "
+                                           f"{self.cfg.max_interpolate_s:g} s or dropped frames", key="com_invalid"))
+        return flat
 
     def flush(self) -> tuple[list[ComSample], list[QualityIssue]]:
         """End of input: release held and lagging samples (incomplete windows are NaN)."""
         issues: list[QualityIssue] = []
         out: list[ComSample] = []
-        if self._filter is None and self._startup:
+        if not self._started and self._startup:
             stamps = np.array([s for s, _ in self._startup])
             if len(stamps) >= 2:
                 self._start(NS_PER_S / float(np.median(np.diff(stamps))))
+                self._chunk = _NAN9[None]
                 for stamp, xs in self._startup:
-                    out += self._push(stamp, xs, issues)
+                    self._push(stamp, -2, xs, 0)
             self._startup = []
-        if self._filter is None or self._gaps is None:
+        if not self._started:
             return out, issues
-        for value, interpolated in self._gaps.flush():
-            out += self._filt(self._held.popleft(), value, interpolated, issues)
-        tail: list[QualityIssue] = []  # the end of input is not a data-quality problem
-        for pos, vel in self._filter.flush():
-            out.append(self._sample(*self._meta.popleft(), pos, vel, tail))
+        self._chunk = _NAN9[None]
+        for s in self._gap_held:           # GapFiller.flush: held rows released as NaN
+            self._release(s, -1, None, False, 0)
+        self._reset_gaps()
+        box: list[tuple[list[ComSample], list[QualityIssue]]] = [([], issues)]
+        self._finish(box)
+        out = box[0][0]
+        owed = len(self._meta)             # FixedLagFilter.flush: the outputs still owed are NaN
+        if owed:
+            nan = np.full((owed, 9), np.nan)
+            tail: list[QualityIssue] = []  # the end of input is not a data-quality problem
+            out += self._emit(nan, nan.copy(), [0] * owed, None, tail)
+        self._reset_filter()
         return out, issues
 
 
@@ -176,7 +350,11 @@ def axis_vector(axis: str) -> np.ndarray:
     return _AXES[axis]
 
 
-def detect_axis(mean_velocity_xy: np.ndarray) -> str:
+_AXIS_TUPLES = {k: (float(v[0]), float(v[1])) for k, v in _AXES.items()}
+_NAN = float("nan")
+
+
+def detect_axis(mean_velocity_xy: np.ndarray | Sequence[float]) -> str:
     """Progression axis from a mean horizontal velocity (m/s): its dominant lab axis and sign."""
     vx, vy = float(mean_velocity_xy[0]), float(mean_velocity_xy[1])
     if abs(vx) >= abs(vy):
@@ -200,7 +378,8 @@ class StanceTracker:
 
     def reset(self) -> None:
         self._contacts: Deque[tuple[int, str]] = deque(maxlen=8)  # recent (heel contact ns, foot)
-        self._vel = np.zeros(2)
+        self._vx = 0.0   # running mean of the horizontal velocity (x, y), m/s
+        self._vy = 0.0
         self._last: int | None = None
 
     def add_event(self, event: GaitEvent) -> None:
@@ -217,17 +396,35 @@ class StanceTracker:
                 return foot
         return None
 
-    def label(self, s: ComSample) -> tuple[str | None, float, float]:
-        """(stance, com_x, com_xdot) for a sample; NaN where unknown."""
-        stance = self.stance_at(s.stamp_ns)
-        if stance is None or not s.valid:
-            return stance, float("nan"), float("nan")
-        rel, vel = (s.rel_left, s.rel_left_vel) if stance == "left" else (s.rel_right, s.rel_right_vel)
-        if self._last is not None and s.stamp_ns > self._last:
-            a = min(1.0, (s.stamp_ns - self._last) / NS_PER_S / self.AXIS_TIME_CONSTANT_S)
-            self._vel = (1 - a) * self._vel + a * vel[:2]
-        elif self._last is None or s.stamp_ns < self._last:
-            self._vel = vel[:2].copy()
-        self._last = s.stamp_ns
-        e = axis_vector(self.fixed_axis or detect_axis(self._vel))
-        return stance, float(rel[:2] @ e), float(vel[:2] @ e)
+    def label(self, s: ComSample, valid: bool | None = None) -> tuple[str | None, float, float]:
+        """(stance, com_x, com_xdot) for a sample; NaN where unknown. ``valid``: ``s.valid`` if the
+        caller knows it already.
+
+        Scalar arithmetic in the order numpy's would run it (the running mean element by element;
+        ``v[:2] @ e`` as ``(0 + v0 e0) + v1 e1`` with e a signed unit axis: exact products), so the
+        values are those of the array expressions to the bit."""
+        stamp = s.stamp_ns
+        stance = None
+        for t, foot in reversed(self._contacts):
+            if t <= stamp:
+                stance = foot
+                break
+        if stance is None or not (s.valid if valid is None else valid):
+            return stance, _NAN, _NAN
+        if stance == "left":
+            r0, r1 = s.rel_left[:2].tolist()
+            v0, v1 = s.rel_left_vel[:2].tolist()
+        else:
+            r0, r1 = s.rel_right[:2].tolist()
+            v0, v1 = s.rel_right_vel[:2].tolist()
+        last = self._last
+        if last is not None and stamp > last:
+            a = min(1.0, (stamp - last) / NS_PER_S / self.AXIS_TIME_CONSTANT_S)
+            b = 1 - a
+            self._vx = b * self._vx + a * v0
+            self._vy = b * self._vy + a * v1
+        elif last is None or stamp < last:
+            self._vx, self._vy = v0, v1
+        self._last = stamp
+        e0, e1 = _AXIS_TUPLES[self.fixed_axis or detect_axis((self._vx, self._vy))]
+        return stance, (0.0 + r0 * e0) + r1 * e1, (0.0 + v0 * e0) + v1 * e1

@@ -6,8 +6,9 @@ the same numbers by construction.
 """
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
-from typing import Iterable, Union
+from typing import Deque, Iterable, Sequence, Union
 
 import numpy as np
 
@@ -35,11 +36,31 @@ def make_event_stage(cfg: Config) -> GaitEventStage:
     return GaitEventStage(cfg)
 
 
+@dataclass
+class MarkerChunk:
+    """Marker frames that went through the marker-only stages (SegmentModel, ComEstimator) at once;
+    :meth:`Pipeline.feed_markers` runs the rest (gait events, checker, labels) frame by frame, in as
+    many slices as the caller wants (to interleave other streams)."""
+    frames: list[SegmentFrame]
+    issues: list[list[QualityIssue]]                              # SegmentModel issues per frame
+    com: list[tuple[list[ComSample], list[QualityIssue]]]         # ComEstimator output per frame
+    done: int = 0                                                 # frames fed so far
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+
 class Pipeline:
     """Feed marker frames and load samples in any interleaving (each stream in stamp
-    order); every call returns the records that became final."""
+    order); every call returns the records that became final.
 
-    def __init__(self, cfg: Config) -> None:
+    Batch entry points: :meth:`add_marker_frames` (equal, record for record and to the bit, to
+    :meth:`add_markers` frame by frame) and :meth:`add_loads` (to :meth:`add_load` sample by sample).
+    With ``label_com=True`` every ComSample is labelled (:meth:`label`) the moment it is emitted and the
+    LabeledCom appended to :attr:`labeled` (the caller pops them): the labels a caller gets by calling
+    :meth:`label` right after each per-frame call, whatever the size of the batches."""
+
+    def __init__(self, cfg: Config, *, label_com: bool = False) -> None:
         self.cfg = cfg
         self.segments = SegmentModel(cfg)
         self.com = ComEstimator(cfg)
@@ -47,6 +68,8 @@ class Pipeline:
         self.checker = StepChecker(cfg)
         self.stance = StanceTracker(cfg)
         self.reference_events: list[GaitEvent] = []
+        self.label_com = label_com
+        self.labeled: Deque[LabeledCom] = deque()
 
     def add_markers(self, stamp_ns: int, xyz: np.ndarray) -> list[Record]:
         frame, issues = self.segments.frame(stamp_ns, xyz)
@@ -58,9 +81,67 @@ class Pipeline:
         out += issues
         return out + self._com(samples)
 
+    def add_marker_frames(self, stamps_ns: Sequence[int] | np.ndarray, xyz: np.ndarray) -> list[Record]:
+        """Batch twin of :meth:`add_markers`: stamps (T,), markers (T, N, 3) -> the records of T
+        ``add_markers`` calls, concatenated (same records, same values to the bit, same order)."""
+        return self.feed_markers(self.prepare_markers(stamps_ns, xyz))
+
+    def prepare_markers(self, stamps_ns: Sequence[int] | np.ndarray, xyz: np.ndarray) -> MarkerChunk:
+        """First half of :meth:`add_marker_frames`: run the marker-only stages over the whole batch.
+        The chunk must then be fed completely (:meth:`feed_markers`) before any other marker input."""
+        batch = self.segments.batch(stamps_ns, xyz)
+        stamps = [f.stamp_ns for f in batch.frames]
+        com = self.com.add_channels(stamps, self.com.channels_many(batch.seg_com, batch.joints))
+        return MarkerChunk(batch.frames, batch.issues, com)
+
+    def feed_markers(self, chunk: MarkerChunk, stop: int | None = None) -> list[Record]:
+        """Second half of :meth:`add_marker_frames`: frames ``chunk.done .. stop`` (default: all the
+        rest) through the gait events, the checker and the labels, frame by frame."""
+        end = len(chunk.frames) if stop is None else min(stop, len(chunk.frames))
+        out: list[Record] = []
+        add_landmarks = self.events.add_landmarks
+        for t in range(chunk.done, end):
+            frame = chunk.frames[t]
+            out.append(frame)
+            issues = chunk.issues[t]
+            if issues:
+                out += issues
+            events, issues = add_landmarks(frame.stamp_ns, frame.joints)
+            if issues:
+                out += issues
+            if events:
+                out += self._events(events)
+            samples, issues = chunk.com[t]
+            if issues:
+                out += issues
+            if samples:
+                out += self._com(samples)
+        chunk.done = max(chunk.done, end)
+        return out
+
     def add_load(self, topic: str, stamp_ns: int, fz: float) -> list[Record]:
         events, issues = self.events.add_load(topic, stamp_ns, fz)
         return [*issues, *self._events(events)]
+
+    def add_loads(self, topic: str, stamps_ns: Sequence[int] | np.ndarray,
+                  fz: Sequence[float] | np.ndarray) -> list[Record]:
+        """Batch twin of :meth:`add_load`: consecutive samples of one load topic (the same events,
+        steps and issues; within the batch the issues may come before the events)."""
+        stamps = np.asarray(stamps_ns, dtype=np.int64)
+        values = np.asarray(fz, dtype=float)
+        batch = getattr(self.events, "add_loads", None)
+        if batch is not None:
+            events, issues = batch(topic, stamps, values)
+            return [*issues, *self._events(events)]
+        out: list[Record] = []
+        add_load = self.events.add_load
+        for stamp, value in zip(stamps.tolist(), values.tolist()):
+            events, issues = add_load(topic, stamp, value)
+            if issues:
+                out += issues
+            if events:
+                out += self._events(events)
+        return out
 
     def add_reference_event(self, event: GaitEvent) -> list[Record]:
         """Annotated events: recorded here; they drive steps only with events.source = reference."""
@@ -79,10 +160,17 @@ class Pipeline:
 
     def _com(self, samples: list[ComSample]) -> list[Record]:
         out: list[Record] = []
+        add_com = self.checker.add_com
+        label = self.stance.label if self.label_com else None
         for s in samples:
             out.append(s)
-            steps, issues = self.checker.add_com(s)
-            out += [*steps, *issues]
+            steps, issues = add_com(s)
+            if steps:
+                out += steps
+            if issues:
+                out += issues
+            if label is not None:
+                self.labeled.append(LabeledCom(s, *label(s)))
         return out
 
     def _events(self, events: list[GaitEvent]) -> list[Record]:

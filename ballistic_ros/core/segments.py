@@ -7,7 +7,7 @@ filtering the COM equals computing it from filtered markers.
 """
 from __future__ import annotations
 
-from typing import Mapping
+from typing import Mapping, NamedTuple, Sequence
 
 import numpy as np
 
@@ -44,6 +44,21 @@ def axis_to_quaternion(axis: np.ndarray) -> np.ndarray:
     q[flip] = np.array([1.0, 0.0, 0.0, 0.0])
     norm = np.linalg.norm(q, axis=-1, keepdims=True)
     return q / norm
+
+
+#: The issues of a frame without any (shared: never appended to).
+_NO_ISSUES: list[QualityIssue] = []
+
+
+class SegmentBatch(NamedTuple):
+    """T marker frames through :meth:`SegmentModel.batch`: the frames, the issues of each frame
+    (read-only lists), and the arrays the frames are views of (seg_com/seg_axis (T, 7, 3), joints
+    (T, 10, 3))."""
+    frames: list[SegmentFrame]
+    issues: list[list[QualityIssue]]
+    seg_com: np.ndarray
+    seg_axis: np.ndarray
+    joints: np.ndarray
 
 
 class SegmentModel:
@@ -96,21 +111,75 @@ class SegmentModel:
 
     def frame(self, stamp_ns: int, xyz: np.ndarray) -> tuple[SegmentFrame, list[QualityIssue]]:
         """One marker frame (N, 3) -> SegmentFrame, plus missing-marker issues (once per
-        episode, when a needed marker has been missing longer than the gap limit)."""
+        episode, when a needed marker has been missing longer than the gap limit).
+
+        The same code as :meth:`frames` (a batch of one), so both give bit-identical frames."""
         xyz = np.asarray(xyz, dtype=float)
         if xyz.shape != (self.n_markers, 3):
             raise InputError(f"marker frame has {xyz.shape[0] if xyz.ndim == 2 else xyz.shape} points, "
                              f"the marker set {self.markers.name} has {self.n_markers}")
-        issues: list[QualityIssue] = []
-        if self._last_stamp is not None and stamp_ns < self._last_stamp:
-            issues.append(QualityIssue(stamp_ns, self.node, "WARN",
-                                       f"marker stamps went backwards ({self._last_stamp / 1e9:.3f} s -> "
-                                       f"{stamp_ns / 1e9:.3f} s): state reset", key="backwards"))
-            self.reset()
-        self._last_stamp = stamp_ns
+        batch = self.batch([int(stamp_ns)], xyz[None])
+        return batch.frames[0], list(batch.issues[0])
+
+    def frames(self, stamps_ns: Sequence[int] | np.ndarray,
+               xyz: np.ndarray) -> tuple[list[SegmentFrame], list[QualityIssue]]:
+        """Batch twin of :meth:`frame`: stamps (T,) and markers (T, N, 3) -> the T SegmentFrames
+        and the issues, exactly as T calls of :meth:`frame` would return them (same values to the
+        bit, same issues in the same order)."""
+        batch = self.batch(stamps_ns, xyz)
+        return batch.frames, [i for more in batch.issues for i in more]
+
+    def frames_each(self, stamps_ns: Sequence[int] | np.ndarray,
+                    xyz: np.ndarray) -> list[tuple[SegmentFrame, list[QualityIssue]]]:
+        """As :meth:`frames`, but (frame, its issues) per frame."""
+        batch = self.batch(stamps_ns, xyz)
+        return [(f, list(i)) for f, i in zip(batch.frames, batch.issues)]
+
+    def batch(self, stamps_ns: Sequence[int] | np.ndarray, xyz: np.ndarray) -> SegmentBatch:
+        """The kernel of :meth:`frame` and :meth:`frames`: T frames at once (the geometry vectorised
+        over the batch, the missing-marker episodes frame by frame over precomputed masks)."""
+        xyz = np.asarray(xyz, dtype=float)
+        stamps = np.asarray(stamps_ns, dtype=np.int64).tolist()
+        if xyz.ndim != 3 or xyz.shape[1:] != (self.n_markers, 3) or xyz.shape[0] != len(stamps):
+            raise InputError(f"marker frames have shape {xyz.shape} for {len(stamps)} stamps, the marker "
+                             f"set {self.markers.name} needs ({len(stamps)}, {self.n_markers}, 3)")
+        if not stamps:
+            empty = np.zeros((0, len(SEGMENT_NAMES), 3))
+            return SegmentBatch([], [], empty, empty.copy(), np.zeros((0, len(JOINT_NAMES), 3)))
         seg_com, seg_axis, joints = self.compute(xyz)
-        clean = clean_markers(xyz[self._needed_idx])
-        missing_now = [m for m, row in zip(self.needed, clean) if not np.all(np.isfinite(row))]
+        # Missing needed markers (any NaN/inf, or exactly (0, 0, 0)), per frame: the rule of clean_markers.
+        needed = xyz[:, self._needed_idx]
+        missing = np.all(needed == 0.0, axis=-1) | ~np.all(np.isfinite(needed), axis=-1)   # (T, n_needed)
+        any_missing = missing.any(axis=1).tolist()
+        names = self.needed
+        frames: list[SegmentFrame] = []
+        issues_of: list[list[QualityIssue]] = []
+        append_frame, append_issues = frames.append, issues_of.append
+        last = self._last_stamp
+        for t, (stamp, com_t, axis_t, joints_t) in enumerate(zip(stamps, seg_com, seg_axis, joints)):
+            issues = _NO_ISSUES
+            if last is not None and stamp < last:
+                issues = [QualityIssue(stamp, self.node, "WARN",
+                                       f"marker stamps went backwards ({last / 1e9:.3f} s -> "
+                                       f"{stamp / 1e9:.3f} s): state reset", key="backwards")]
+                self.reset()
+            last = stamp
+            missing_now: tuple[str, ...] = ()
+            if any_missing[t]:
+                missing_now = tuple(names[i] for i in np.flatnonzero(missing[t]).tolist())
+                if issues is _NO_ISSUES:
+                    issues = []
+                self._episodes(stamp, missing_now, issues)
+            elif self._missing_since:
+                self._missing_since.clear()
+                self._reported.clear()
+            append_frame(SegmentFrame(stamp, com_t, axis_t, joints_t, missing_now))
+            append_issues(issues)
+        self._last_stamp = last
+        return SegmentBatch(frames, issues_of, seg_com, seg_axis, joints)
+
+    def _episodes(self, stamp_ns: int, missing_now: tuple[str, ...], issues: list[QualityIssue]) -> None:
+        """Missing-marker episodes: report a needed marker once when missing beyond the gap limit."""
         for m in missing_now:
             since = self._missing_since.setdefault(m, stamp_ns)
             if m not in self._reported and stamp_ns - since > self._max_gap_ns:
@@ -124,7 +193,6 @@ class SegmentModel:
             if m not in missing_now:
                 del self._missing_since[m]
                 self._reported.discard(m)
-        return SegmentFrame(stamp_ns, seg_com, seg_axis, joints, tuple(missing_now)), issues
 
     def reset(self) -> None:
         """Forget episode state (a restarted source or a bag loop)."""

@@ -8,9 +8,7 @@ over [h, t] (the study's method, section 3.2); energy, margin, holds from core.p
 """
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
-from typing import Deque
 
 import numpy as np
 
@@ -19,8 +17,13 @@ from .com import axis_vector, detect_axis
 from .config import Config
 from .records import NS_PER_S, ComSample, Foot, GaitEvent, QualityIssue, Step, format_time_ns, other_foot
 
-#: COM history kept beyond the longest double support (s): covers event latency.
-_HISTORY_MARGIN_S = 2.0
+#: COM history kept beyond the longest double support (s of data time): covers how late the events may
+#: arrive relative to the COM. Offline that is the event confirmation delay (< 0.5 s); live, a gait_events
+#: node that falls behind (a replay faster than it can take 4 x 500 Hz load topics, buffered by its KEEP_ALL
+#: inputs) was seen 5 s of data behind the COM at --rate 5. 30 s of 1 kHz COM rows is about 3 MB.
+_HISTORY_MARGIN_S = 30.0
+#: Initial COM history buffer rows (grows as needed).
+_HISTORY_START = 1024
 
 
 @dataclass
@@ -44,8 +47,12 @@ class StepChecker:
 
     def reset(self) -> None:
         """Forget history and events (stamps went backwards); the step count goes on."""
-        self._stamps: Deque[int] = deque()
-        self._rows: Deque[np.ndarray] = deque()  # 12: rel_l, vel_l, rel_r, vel_r
+        # COM history: rows [_lo, _hi) of a preallocated buffer (compacted when it fills up).
+        self._stamp_buf = np.zeros(_HISTORY_START, dtype=np.int64)
+        self._row_buf = np.zeros((_HISTORY_START, 12))  # rel_l, vel_l, rel_r, vel_r
+        self._lo = 0
+        self._hi = 0
+        self._oldest: int | None = None  # stamp of row _lo (a Python int, for the per-sample trim)
         self._last_com: int | None = None
         self._reset_events()
 
@@ -66,13 +73,46 @@ class StepChecker:
                                        f"{s.stamp_ns / NS_PER_S:.3f} s): step state reset, no verdict "
                                        f"across the discontinuity", key="backwards"))
             self.reset()
-        self._last_com = s.stamp_ns
-        self._stamps.append(s.stamp_ns)
-        self._rows.append(np.concatenate([s.rel_left, s.rel_left_vel, s.rel_right, s.rel_right_vel]))
-        while self._stamps and self._stamps[0] < s.stamp_ns - self._keep_ns:
-            self._stamps.popleft()
-            self._rows.popleft()
+        stamp = s.stamp_ns
+        self._last_com = stamp
+        hi = self._hi
+        if hi == len(self._stamp_buf):
+            hi = self._compact()
+        self._stamp_buf[hi] = stamp
+        row = self._row_buf[hi]
+        row[0:3] = s.rel_left
+        row[3:6] = s.rel_left_vel
+        row[6:9] = s.rel_right
+        row[9:12] = s.rel_right_vel
+        self._hi = hi + 1
+        if self._oldest is None:
+            self._oldest = stamp
+        limit = stamp - self._keep_ns
+        if self._oldest < limit:
+            stamps = self._stamp_buf
+            lo = self._lo
+            while lo < self._hi and stamps[lo] < limit:
+                lo += 1
+            self._lo = lo
+            self._oldest = int(stamps[lo]) if lo < self._hi else None
+        if not self._pending:
+            return [], issues
         return self._resolve(issues)
+
+    def _compact(self) -> int:
+        """Move the kept rows to the front of the buffers (doubled when more than half full)."""
+        lo, hi = self._lo, self._hi
+        n = hi - lo
+        size = len(self._stamp_buf)
+        if n > size // 2:
+            size *= 2
+        stamps = np.zeros(size, dtype=np.int64)
+        rows = np.zeros((size, 12))
+        stamps[:n] = self._stamp_buf[lo:hi]
+        rows[:n] = self._row_buf[lo:hi]
+        self._stamp_buf, self._row_buf = stamps, rows
+        self._lo, self._hi = 0, n
+        return n
 
     def add_event(self, e: GaitEvent) -> tuple[list[Step], list[QualityIssue]]:
         issues: list[QualityIssue] = []
@@ -111,9 +151,9 @@ class StepChecker:
     # -- computation -------------------------------------------------------------------
     def _resolve(self, issues: list[QualityIssue]) -> tuple[list[Step], list[QualityIssue]]:
         steps: list[Step] = []
-        if not self._pending or not self._stamps:
+        if not self._pending or self._hi == self._lo:
             return steps, issues
-        newest = self._stamps[-1]
+        newest = int(self._stamp_buf[self._hi - 1])
         still: list[_Pending] = []
         for p in self._pending:
             if newest < p.toe_off_ns:
@@ -126,8 +166,8 @@ class StepChecker:
         return steps, issues
 
     def _compute(self, p: _Pending, issues: list[QualityIssue]) -> Step | None:
-        stamps = np.fromiter(self._stamps, dtype=np.int64, count=len(self._stamps))
-        rows = np.stack(self._rows)
+        stamps = self._stamp_buf[self._lo:self._hi]
+        rows = self._row_buf[self._lo:self._hi]
         off = 0 if p.stance == "left" else 6
         rel, vel = rows[:, off:off + 3], rows[:, off + 3:off + 6]
         lo = int(np.searchsorted(stamps, p.heel_contact_ns, side="left"))
