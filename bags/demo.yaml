@@ -6,3 +6,4 @@
     events:
       on_fraction: 0.05
       off_fraction: 0.03
+      kinematic_max_disagreement_s: 0.2

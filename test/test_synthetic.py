@@ -280,6 +280,60 @@ def test_com_is_smooth() -> None:
     assert np.min(v[:, :] @ e) > 0.05                    # always walking forward
 
 
+#: Peak horizontal COM jerk allowed around every event (m/s^3): a 10 Hz low-pass must be able
+#: to keep the toe-off velocity, so the COM may not change its acceleration abruptly there.
+JERK_MAX = 25.0
+JERK_WINDOW_NS = 150_000_000
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_com_jerk_is_moderate_around_every_event(seed: int) -> None:
+    direction = DIRECTIONS[seed % 4]
+    g = _gait(seed, direction, marker_rate_hz=1000.0)
+    e, _ = direction_vectors(direction)
+    s = g.com @ e
+    dt = 1e-3
+    jerk = (s[3:] - 3 * s[2:-1] + 3 * s[1:-2] - s[:-3]) / dt ** 3     # centred at half samples
+    t_jerk = g.marker_stamps_ns[1:-2] + 500_000
+    assert np.all(np.diff(g.marker_stamps_ns) == 1_000_000)
+    checked = 0
+    for ev in g.events:
+        near = np.abs(t_jerk - ev.stamp_ns) <= JERK_WINDOW_NS
+        assert np.count_nonzero(near) > 250
+        peak = float(np.max(np.abs(jerk[near])))
+        assert peak <= JERK_MAX, (ev, peak)
+        checked += 1
+    assert checked == len(g.events) == 24
+    # and nowhere else much more abrupt, acceleration moderate
+    assert np.max(np.abs(jerk)) <= 1.5 * JERK_MAX
+    assert np.max(np.abs(np.diff(s, 2))) / dt ** 2 < 3.0
+    # double supports of a slow walk, long enough that the landing foot has settled when a
+    # 10 Hz low-pass window centred at the toe-off reaches back
+    ds = np.array([(st.toe_off_ns - st.heel_contact_ns) / NS_PER_S for st in g.steps])
+    assert ds.min() >= 0.12 and 0.14 <= float(np.median(ds)) <= 0.25 and ds.max() <= 0.3
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@pytest.mark.parametrize("rate", [100.0, 200.0])
+def test_low_pass_filtered_toe_off_velocity_matches_the_truth(seed: int, rate: float) -> None:
+    # the pipeline's filter (core/filtering.py, configured cut-off and lag) on the COM and the
+    # stance ankle, evaluated like core/steps.py: the synthetic COM has no content the filter
+    # removes, so the velocity at every toe-off comes out right
+    from ballistic_ros.core.filtering import LowpassDesign, filter_batch
+
+    g = _gait(seed, "+x", marker_rate_hz=rate)
+    cfg = load_config(overrides=g.params)
+    ankles = g.markers[:, [g.marker_names.index("L_ANK"), g.marker_names.index("R_ANK")]].reshape(-1, 6)
+    _, vel = filter_batch(np.concatenate([g.com, ankles], axis=1), LowpassDesign(rate, cfg.cutoff_hz, cfg.lag_s))
+    e, _ = direction_vectors("+x")
+    t = g.marker_stamps_ns
+    for s in g.steps:
+        col = 3 if s.stance == "left" else 6
+        rel = (vel[:, 0:3] - vel[:, col:col + 3]) @ e
+        xdot = float(np.interp(s.toe_off_ns, t, rel))
+        assert abs(xdot - s.com_xdot) < 0.003, (s, xdot)
+
+
 def test_same_seed_same_gait_other_seed_other_gait() -> None:
     a = generate_gait(seed=11, n_steps=6)
     b = generate_gait(seed=11, n_steps=6)

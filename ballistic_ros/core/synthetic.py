@@ -3,18 +3,34 @@
 The model is sagittal (s along progression, z up, lateral offsets for left/right), then
 placed in the lab so that walking goes along ``direction``:
 
-- **Single support** (stance ankle fixed): the COM relative to the stance ankle follows the
-  closed-form LIPM of core/pendulum.py from the toe-off state (x0, xdot0), xdot0 from the
-  step's toe-off energy E by equation (8). The step is purely ballistic when the LIPM
-  reaches the heel-contact position in a plausible time (0.30-0.55 s) at a velocity the
-  next double support can turn into the next toe-off velocity. Otherwise (E < 0 turns
-  back, a small E creeps, the energy changes a lot from one step to the next) an
-  ankle-torque acceleration a(t) = A0 + A1 t + A2 t^2 + A3 t^3 is added,
-  x'' = omega^2 x + a(t), solved in closed form: A0 > 0 only for a slow toe-off (the COM
-  would stall within 0.25 s), A1..A3 such that the COM reaches the heel-contact position
-  with the wanted velocity and acceleration. The toe-off state is the LIPM one regardless.
-- **Double support**: a quintic Hermite from the single-support end state (position,
-  velocity, acceleration) to the next toe-off state, so the COM is C2 everywhere.
+- **Single support** (stance ankle fixed): the COM relative to the stance ankle starts from
+  the toe-off state (x0, xdot0), xdot0 from the step's toe-off energy E by equation (8). The
+  step is purely **ballistic** -- the closed-form LIPM of core/pendulum.py -- when the LIPM
+  reaches, in a plausible time (0.28-0.60 s), a heel-contact state from which a smooth double
+  support (below) ends exactly in the next toe-off state with plausible geometry and a peak
+  jerk <= 22 m/s^3 (the drawn double-support duration aimed at). Otherwise (E < 0 turns
+  back, a small E creeps, the energy changes a lot from one step to the next, the transition
+  would be abrupt) the step is **pushed**: the COM follows one septic polynomial from toe-off
+  to the next toe-off (through heel contact), which is the LIPM x'' = omega^2 x + a(t) with
+  the ankle-torque acceleration a(t) = x'' - omega^2 x (a polynomial, closed form). Its
+  duration, the step length and the next toe-off's acceleration and jerk are chosen on a grid
+  for the smallest peak jerk that keeps the COM moving forward (>= 0.08 m/s), |x''| <= 4
+  m/s^2, and a heel-contact split with plausible geometry and durations. The toe-off state
+  (x0, xdot0) is the LIPM one regardless; its acceleration and jerk are the LIPM ones
+  (omega^2 x0, omega^2 xdot0; a slow toe-off, where the COM would stall within 0.25 s, gets
+  an ankle push A0 > 0) next to a ballistic single support, else 1/2..1 of them (the centre
+  of pressure between the ankle and half-way to the COM, as in loading response).
+- **Double support** (0.12-0.28 s, about 0.16 s typical; shorter before faster toe-offs): a
+  septic Hermite from the single-support end state (position, velocity, acceleration, jerk)
+  to the next toe-off state, so the COM is C3 everywhere (no jerk steps); after a ballistic
+  step its acceleration is the cubic Hermite of its end accelerations and jerks (the entry
+  state is chosen so that this ends exactly in the toe-off state), after a pushed step it
+  continues the step's septic. The horizontal COM jerk stays within about 22 m/s^3, so the
+  COM has hardly any content above a few Hz and a 10 Hz low-pass keeps the toe-off velocity.
+- **Reach**: the landing ankle at most 0.22 m ahead of the COM at heel contact, the
+  trailing one at most 0.23 m behind at toe-off (m at 1.75 m, scaled) keep the legs within
+  their length in swing; so that the double support before a toe-off can last 0.16 s, the
+  COM is at most 0.22 - 0.16 s x xdot0 behind the new stance ankle there.
 - **Vertical**: COM height constant in double support, a smooth bump (C2, zero at the ends)
   in single support, highest at mid-stance; the summed foot load is M (g + z'') (a double
   hump), shared between the feet by a piecewise-linear transfer in double support.
@@ -29,8 +45,8 @@ foot load crosses ``on_fraction`` x BW rising exactly at each heel contact and
 ``off_fraction`` x BW falling exactly at each toe-off (noise aside); the foot touches down
 (and is fixed from then on) a few ms before its heel-contact crossing and leaves a few ms
 after its toe-off crossing (the steep 20 ms load ramps). The recording starts
-and ends in single support (a long first and last step), with at least 0.5 s of data
-before the first event and after the last toe-off.
+and ends in single support (a long first step, and a last one slowing down), with at least
+0.5 s of data before the first event and after the last toe-off.
 
 Truth per toe-off with a preceding heel contact of the stance foot is computed the way the
 pipeline computes a step (docs/design.md "Steps"), from the exact model: x, xdot at the
@@ -51,7 +67,7 @@ from .records import NS_PER_S, Foot, GaitEvent, other_foot
 from .segments import SegmentModel
 
 __all__ = ["SyntheticStepTruth", "SyntheticGait", "generate_gait", "direction_vectors",
-           "quintic_coefficients", "LOAD_TOPICS"]
+           "quintic_coefficients", "septic_coefficients", "LOAD_TOPICS"]
 
 #: Insole topics (contract defaults) -> (foot, part).
 LOAD_TOPICS: dict[str, tuple[Foot, str]] = {
@@ -76,20 +92,29 @@ _TOE_OFFSET = (0.135, -0.045)     # TOE (5th metatarsal head) relative to ANK
 
 # Timing and geometry ranges (m at 1.75 m height, s).
 _X0_RANGE = (-0.16, -0.10)        # COM behind the new stance ankle at toe-off
-_TRAIL_RANGE = (0.19, 0.23)       # COM ahead of the trailing ankle at toe-off
-_DS_TARGET = (0.09, 0.13)         # s, double-support duration aimed at
-_SHIFT_MIN = 0.03                 # m, smallest COM displacement during double support
+_X0_FIRST = (-0.22, -0.17)        # ... at the first toe-off (before the recording)
+_X0_CLOSEST = 0.06                # ... at least this far behind
+_DS_FAST_S = 0.16                 # s, a double support this long is always possible before a toe-off
+_TRAIL_RANGE = (0.19, 0.23)       # COM ahead of the trailing ankle at the first toe-off
+_TRAIL_LIMITS = (0.06, 0.23)      # ... at any toe-off
+_HC_AHEAD = (0.08, 0.16)          # COM ahead of the trailing ankle at heel contact, aimed at
+_HC_AHEAD_LIMITS = (0.04, 0.20)   # ... allowed
 _HC_MAX_BEHIND = 0.22             # COM at most this far behind the landing ankle
+_DS_TARGET = (0.16, 0.24)         # s, double-support duration aimed at (slow walking)
+_DS_RANGE = (0.12, 0.28)          # s, double-support durations allowed
+_DS_MIN_S = 0.05                  # s, ... for a fast step that cannot do otherwise
+_DS_JERK_MAX = 22.0               # m/s^3, peak |COM jerk| allowed in the double support after a ballistic step
 _LIFT_RANGE = (0.05, 0.08)        # swing ankle lift
-_SS_RANGE = (0.30, 0.55)          # single-support duration accepted as ballistic
-_SS_PUSHED = (0.30, 0.70)         # durations allowed for a pushed/braked single support
+_SS_RANGE = (0.28, 0.60)          # single-support duration accepted as ballistic
+_SS_PUSHED = (0.28, 0.70)         # durations allowed for a pushed single support
 _SS_FIRST = (0.65, 1.00)          # the first single support (the recording starts in it)
-_SS_END_S = 0.70                  # the last single support (the recording ends in it)
-_DS_ACC = 0.8                     # m/s^2, velocity change allowed across a double support / its duration
-_DS_RANGE = (0.06, 0.22)
+_SS_LAST = (0.65, 0.95)           # the last single support (the recording ends in it)
+_V_LAST = np.linspace(0.15, 0.6, 7)   # m/s, COM velocities tried at its end
+_LAST_LANDING = 0.18              # m, the landing ankle ahead of the COM at its end
 _V_MIN = 0.15                     # m/s, slowest COM velocity at toe-off
+_V_HC_MIN = 0.10                  # m/s, slowest COM velocity at heel contact
+_V_SLOWEST = 0.08                 # m/s, slowest COM velocity in a pushed step
 _T_STALL = 0.25                   # s, a slower toe-off gets an ankle push from toe-off on
-_V_END = (0.25, 1.2)              # m/s, COM velocity at the end of the last single support
 _BUMP_ACC = 2.4                   # m/s^2, peak downward COM acceleration at mid-stance
 _BUMP_MAX = 0.025                 # m, largest mid-stance rise
 _RAMP_S = 0.020                   # load transfer: steep ramps of this duration ...
@@ -98,7 +123,19 @@ _PRE_S = 0.05                     # first toe-off this long before the recording
 _POST_S = 0.60                    # recording ends this long after the last toe-off
 _LOAD_CLOCK_OFFSET_NS = 370_123   # load stamps are not aligned with marker stamps
 _ENERGY_RANGE = (-0.10, 0.25)
+#: events.kinematic_max_disagreement_s written to the params of a synthetic walk (s). The synthetic feet are
+#: flat and start/end each swing from rest (minimum-jerk translation, no heel rise or toe roll), so the
+#: Zeni et al. (2008) kinematic events trail the load toe-offs by 20-60 ms (median) and lead the heel
+#: contacts by 30-45 ms, more on slow pushed steps; on real trials they agree within 30 ms (README,
+#: "Accuracy"). The load events are exact; this keeps the demo's warnings about real problems.
+_KINEMATIC_TOLERANCE_S = 0.2
 _STANCE_S = 0.65                  # nominal contact duration for the contacts cut by the recording
+_DS_GRID = np.linspace(*_DS_RANGE, 91)   # double-support durations tried (ballistic step)
+_STEP_GRID = 30                   # step durations tried (pushed step)
+_TRAIL_GRID = 17                  # trail_k tried (pushed step)
+_FREE_ACC = np.array([0.5, 0.75, 1.0])   # toe-off accelerations tried (fractions of the LIPM one)
+_FREE_JERK = np.array([0.0, 0.5, 1.0])         # toe-off jerks tried (fractions of the LIPM one)
+_ACC_MAX = 4.0                    # m/s^2, largest |COM acceleration| in a pushed step
 
 
 @dataclass(frozen=True)
@@ -170,16 +207,48 @@ def quintic_coefficients(p0: float, v0: float, a0: float, p1: float, v1: float, 
     ])
 
 
+#: Conditions at tau = 1 on c4..c7 of a septic: value, 1st, 2nd, 3rd derivative.
+_SEPTIC_END_INV = np.linalg.inv(np.array([[1.0, 1.0, 1.0, 1.0], [4.0, 5.0, 6.0, 7.0],
+                                          [12.0, 20.0, 30.0, 42.0], [24.0, 60.0, 120.0, 210.0]]))
+
+
+def _septic(p0: Any, v0: Any, a0: Any, j0: Any, p1: Any, v1: Any, a1: Any, j1: Any, T: Any) -> np.ndarray:
+    """Septic Hermite coefficients in tau (..., 8), vectorised over the (broadcast) arguments."""
+    p0, v0, a0, j0, p1, v1, a1, j1, T = np.broadcast_arrays(
+        *(np.asarray(v, dtype=float) for v in (p0, v0, a0, j0, p1, v1, a1, j1, T)))
+    h1, h2, h3 = v0 * T, a0 * T ** 2 / 2.0, j0 * T ** 3 / 6.0
+    rhs = np.stack([p1 - (p0 + h1 + h2 + h3),
+                    v1 * T - (h1 + 2 * h2 + 3 * h3),
+                    a1 * T ** 2 - (2 * h2 + 6 * h3),
+                    j1 * T ** 3 - 6 * h3], axis=-1)
+    return np.concatenate([np.stack([p0, h1, h2, h3], axis=-1), rhs @ _SEPTIC_END_INV.T], axis=-1)
+
+
+def septic_coefficients(p0: float, v0: float, a0: float, j0: float, p1: float, v1: float,
+                        a1: float, j1: float, duration: float) -> np.ndarray:
+    """Coefficients c0..c7 of p(tau) = sum c_i tau^i, tau in [0, 1], matching position,
+    velocity, acceleration and jerk at both ends of an interval of ``duration`` s (so the
+    joined curve is C3: no jerk steps)."""
+    return _septic(p0, v0, a0, j0, p1, v1, a1, j1, duration)
+
+
 def _poly(c: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Value, first and second tau-derivatives of quintics with coefficient rows c (..., 6)."""
+    """Value, first and second tau-derivatives of polynomials with coefficient rows c (..., deg + 1)."""
+    return _poly3(c, tau)[:3]
+
+
+def _poly3(c: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Value and first three tau-derivatives of polynomials with coefficient rows c (..., deg + 1)."""
     p = np.zeros_like(tau)
     d1 = np.zeros_like(tau)
     d2 = np.zeros_like(tau)
-    for i in range(5, -1, -1):
+    d3 = np.zeros_like(tau)
+    for i in range(c.shape[-1] - 1, -1, -1):
+        d3 = d3 * tau + 3 * d2
         d2 = d2 * tau + 2 * d1
         d1 = d1 * tau + p
         p = p * tau + c[..., i]
-    return p, d1, d2
+    return p, d1, d2, d3
 
 
 def _smooth5(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -194,30 +263,29 @@ def _bump(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return 64.0 * u ** 3, 192.0 * u ** 2 * du, 64.0 * (6.0 * u * du ** 2 - 6.0 * u ** 2)
 
 
-def _push_response(omega: float, t: np.ndarray) -> np.ndarray:
-    """Responses to the ankle-torque accelerations 1, t, t^2, t^3 from rest:
-    g_i'' = omega^2 g_i + t^i, g_i(0) = g_i'(0) = 0. Returns (3, 4, ...): [value, velocity,
-    acceleration][i]."""
-    t = np.asarray(t, dtype=float)
-    w2 = omega ** 2
-    ch, sh = np.cosh(omega * t), np.sinh(omega * t)
-    g = np.stack([(ch - 1) / w2,
-                  -t / w2 + sh / omega ** 3,
-                  -t ** 2 / w2 - 2 / w2 ** 2 + 2 * ch / w2 ** 2,
-                  -t ** 3 / w2 - 6 * t / w2 ** 2 + 6 * sh / omega ** 5])
-    dg = np.stack([sh / omega,
-                   (ch - 1) / w2,
-                   -2 * t / w2 + 2 * sh / omega ** 3,
-                   -3 * t ** 2 / w2 - 6 / w2 ** 2 + 6 * ch / w2 ** 2])
-    ddg = w2 * g + np.stack([np.ones_like(t), t, t ** 2, t ** 3])
-    return np.stack([g, dg, ddg])
+def _derivative_matrices(tau: np.ndarray, degree: int = 7, order: int = 3) -> np.ndarray:
+    """D (order + 1, degree + 1, len(tau)): c @ D[q] is the q-th tau-derivative at tau of the
+    polynomials with coefficient rows c."""
+    D = np.zeros((order + 1, degree + 1, len(tau)))
+    for q in range(order + 1):
+        for i in range(q, degree + 1):
+            D[q, i] = math.perm(i, q) * tau ** (i - q)
+    return D
+
+
+#: Planning grid over a step or double support (tau in [0, 1]) and its derivative matrices.
+_TAU_PLAN = np.linspace(0.0, 1.0, 61)
+_D = _derivative_matrices(_TAU_PLAN)
 
 
 @dataclass
 class _Single:
-    """One single-support phase: stance ankle at s = ankle; LIPM plus an ankle-torque
-    acceleration a(t) = push . (1, t, t^2, t^3) (t from toe-off; the toe-off state is the
-    LIPM one whatever the push)."""
+    """One single-support phase (t from toe-off; stance ankle at s = ankle), from the toe-off
+    state (x0, xdot0) of COM - ankle: the LIPM x'' = omega^2 x + a(t) with the ankle-torque
+    acceleration a(t) = sum_i push_i t^i. Ballistic (push = 0): the closed-form LIPM.
+    Pushed: the COM follows the polynomial x(t) = sum_i poly_i t^i and
+    a(t) = x'' - omega^2 x (so push_i = (i+2)(i+1) poly_(i+2) - omega^2 poly_i) is exactly
+    the ankle torque that makes the LIPM follow it."""
     t0: float
     duration: float
     ankle: float
@@ -226,16 +294,22 @@ class _Single:
     omega: float
     push: np.ndarray
     rise: float
+    poly: np.ndarray | None = None
 
     def state(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """COM s, s', s'' at absolute times t (s)."""
+        return self.state3(t)[:3]
+
+    def state3(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """COM s, s', s'', s''' at absolute times t (s)."""
         tt = np.asarray(t, dtype=float) - self.t0
-        x, xd = pendulum.lipm_state(self.x0, self.xdot0, self.omega, tt)
-        xdd = self.omega ** 2 * x
-        if np.any(self.push != 0):
-            r = np.tensordot(self.push, _push_response(self.omega, tt), axes=(0, 1))
-            x, xd, xdd = x + r[0], xd + r[1], xdd + r[2]
-        return self.ankle + x, xd, xdd
+        if self.poly is not None:
+            x, xd, xdd, xddd = _poly3(self.poly, tt)
+        else:
+            x, xd = pendulum.lipm_state(self.x0, self.xdot0, self.omega, tt)
+            w2 = self.omega ** 2
+            xdd, xddd = w2 * x, w2 * xd
+        return self.ankle + x, xd, xdd, xddd
 
 
 class _Model:
@@ -350,7 +424,8 @@ def generate_gait(seed: int = 0, n_steps: int = 12, marker_rate_hz: float = 100.
 
     params: dict[str, Any] = {"subject_id": "synthetic", "body_mass_kg": float(body_mass_kg),
                               "height_m": float(height_m), "events.on_fraction": float(on_fraction),
-                              "events.off_fraction": float(off_fraction)}
+                              "events.off_fraction": float(off_fraction),
+                              "events.kinematic_max_disagreement_s": _KINEMATIC_TOLERANCE_S}
     cfg = load_config(overrides=params)
     gravity = cfg.gravity
     body_weight = cfg.body_weight_n
@@ -369,95 +444,197 @@ def generate_gait(seed: int = 0, n_steps: int = 12, marker_rate_hz: float = 100.
     n = n_steps
     # Index k = 0..n: single support k follows toe-off k; toe-offs 1..n carry the truth.
     E = np.concatenate([[rng.uniform(0.02, 0.06)], E_truth])
-    x0 = rng.uniform(*_X0_RANGE, n + 2) * sc
-    # COM far enough behind the ankle that the toe-off velocity is at least _V_MIN.
-    x0[: n + 1] = -np.maximum(-x0[: n + 1], np.sqrt(np.maximum(_V_MIN ** 2 - 2 * E, 0.0)) / omega)
-    xdot0 = np.concatenate([pendulum.velocity_from_energy(x0[: n + 1], E, omega), [0.5]])
-    trail = rng.uniform(*_TRAIL_RANGE, n + 1) * sc           # COM - trailing ankle at toe-off k+1
+    x0 = rng.uniform(*_X0_RANGE, n + 1) * sc
+    x0[0] = rng.uniform(*_X0_FIRST) * sc   # a long first step: the recording starts in it
+    # COM far enough behind the ankle that the toe-off velocity is at least _V_MIN ...
+    x0 = -np.maximum(-x0, np.sqrt(np.maximum(_V_MIN ** 2 - 2 * E, 0.0)) / omega)
+    # ... and close enough that the double support before a toe-off can last _DS_FAST_S with
+    # the landing ankle at most _HC_MAX_BEHIND ahead of the COM (the legs' reach): |x0| <=
+    # _HC_MAX_BEHIND - _DS_FAST_S xdot0(x0), a fixed point (xdot0 grows with |x0|).
+    for _ in range(20):
+        reach = _HC_MAX_BEHIND * sc - _DS_FAST_S * np.sqrt(np.maximum(2 * E + omega ** 2 * x0 ** 2, 0.0))
+        x0[1:] = np.maximum(x0[1:], -np.maximum(reach[1:], _X0_CLOSEST * sc))
+    xdot0 = pendulum.velocity_from_energy(x0, E, omega)
+    ahead = rng.uniform(*_HC_AHEAD, n + 1) * sc               # COM - trailing ankle at heel contact k+1, aimed at
     ds_target = rng.uniform(*_DS_TARGET, n + 1)               # double-support durations aimed at
     lifts = rng.uniform(*_LIFT_RANGE, n + 3) * sc
-    # Step k lands ankle k+1 at length L_k = trail_k - x0_{k+1}, so that the trailing leg
-    # reaches at toe-off k+1; the COM shifts by shift_k during double support k+1.
-    step_len = trail - x0[1:]
-    ankles = np.zeros(n + 3)  # ankles[j + 1] = a_j, j = -1..n+1
+    # ankles[j + 1] = a_j, j = -1..n+1. Step k lands ankle k+1 at trail_k - x0_{k+1} ahead of
+    # ankle k, trail_k being the COM - trailing ankle distance at toe-off k+1 (set by the plan
+    # of step k below), so that the trailing leg reaches there.
+    ankles = np.zeros(n + 3)
     ankles[0] = -(rng.uniform(*_TRAIL_RANGE) * sc - x0[0])
-    for k in range(n + 1):
-        ankles[k + 2] = ankles[k + 1] + step_len[k]
-
-    def single(k: int, t0: float, x_end: float, v_to: float, t_ds: float) -> _Single:
-        """Single support k reaching x_end (COM - ankle k) at its heel contact.
-
-        Ballistic (no ankle torque) when that takes a plausible time and ends at a velocity
-        the next double support turns into the next toe-off velocity ``v_to`` (``t_ds``
-        later) at a moderate acceleration. Otherwise an ankle push/brake (cubic in time)
-        brings the COM to x_end with that velocity, and an end acceleration for which the
-        double support's acceleration is about linear, in a time set by the distance."""
-        xk, vk = float(x0[k]), float(xdot0[k])
-        dv_max = _DS_ACC * t_ds
-        v_target = v_to
-        if 0 < k < n and initial_push(k) == 0.0:
-            T_bal = pendulum.time_to_reach(xk, vk, omega, x_end)
-            if _SS_RANGE[0] <= T_bal <= _SS_RANGE[1]:
-                v_bal = float(pendulum.lipm_state(xk, vk, omega, T_bal)[1])
-                if abs(v_bal - v_to) <= dv_max:
-                    T = round(T_bal * NS_PER_S) / NS_PER_S
-                    return _Single(t0, T, float(ankles[k + 1]), xk, vk, omega, np.zeros(4), rise(T))
-                v_target = v_to + float(np.clip(v_bal - v_to, -dv_max, dv_max))
-        if k == n:      # the recording ends in this one
-            # slowing down or speeding up so the average velocity fits the distance
-            T, a_target = _SS_END_S, 0.0
-            v_target = float(np.clip(2.0 * (x_end - xk) / T - vk, *_V_END))
-        else:
-            lo, hi = _SS_FIRST if k == 0 else _SS_PUSHED
-            T = float(np.clip(2.0 * (x_end - xk) / (vk + v_target), lo, hi))
-            a_target = 2.0 * (v_to - v_target) / t_ds - toe_off_acc(k + 1)
-        T = round(T * NS_PER_S) / NS_PER_S
-        x_T, v_T = (float(v) for v in pendulum.lipm_state(xk, vk, omega, T))
-        resp = _push_response(omega, np.array(T))       # (3, 4)
-        a0 = initial_push(k)
-        push = np.concatenate([[a0], np.linalg.solve(
-            resp[:, 1:], np.array([x_end - x_T, v_target - v_T, a_target - omega ** 2 * x_T]) - a0 * resp[:, 0])])
-        return _Single(t0, T, float(ankles[k + 1]), xk, vk, omega, push, rise(T))
+    w2 = omega ** 2
 
     def initial_push(k: int) -> float:
         """Ankle push at toe-off k for a slow toe-off (the COM would stall within _T_STALL)."""
-        return max(0.0, -omega ** 2 * float(x0[k]) - float(xdot0[k]) / _T_STALL)
+        return max(0.0, -w2 * float(x0[k]) - float(xdot0[k]) / _T_STALL)
 
-    def toe_off_acc(k: int) -> float:
-        return omega ** 2 * float(x0[k]) + initial_push(k)
+    def toe_off_acc_jerk(k: int) -> tuple[float, float]:
+        """COM acceleration and jerk at toe-off k (the ankle torque has zero slope there)."""
+        return w2 * float(x0[k]) + initial_push(k), w2 * float(xdot0[k])
 
     def rise(T: float) -> float:
         return min(_BUMP_ACC * T ** 2 / 24.0, _BUMP_MAX * sc)
 
+    def ballistic(k: int, free_end: bool) -> tuple[float, float, float, float, tuple[float, float]] | None:
+        """A ballistic step k: (single-support duration, double-support duration T, heel-contact
+        position x_e (COM - ankle k), trail_k, toe-off k+1 acceleration and jerk) such that the
+        LIPM from toe-off k reaches x_e and, from that state (acceleration omega^2 x_e, jerk
+        omega^2 v_e), a double support of T s whose acceleration is the cubic Hermite of its
+        end accelerations and jerks ends exactly in the toe-off k+1 state, plausibly and
+        smoothly (the candidate nearest the drawn double support); None if there is none.
+        The toe-off k+1 acceleration and jerk are the LIPM ones, or with ``free_end`` (a
+        pushed step follows) fractions of them. The velocity change and the displacement of
+        such a double support are linear in (x_e, v_e); with v_e from the first, the LIPM
+        energy at x_e must be E_k: a quadratic in x_e for each candidate."""
+        if k == n or initial_push(k) != 0.0:
+            return None
+        a_lipm, j_lipm = toe_off_acc_jerk(k + 1)
+        fa, fj = (_FREE_ACC, _FREE_JERK) if free_end else (np.ones(1), np.ones(1))
+        T, a1, j1 = (m.ravel() for m in np.meshgrid(_DS_GRID, a_lipm * fa, j_lipm * fj, indexing="ij"))
+        v1 = float(xdot0[k + 1])
+        alpha = (v1 - 0.5 * T * a1 + T ** 2 * j1 / 12.0) / (1.0 + T ** 2 * w2 / 12.0)
+        beta = 0.5 * T * w2 / (1.0 + T ** 2 * w2 / 12.0)          # v_e = alpha - beta x_e
+        qa, qb, qc = beta ** 2 - w2, -2.0 * alpha * beta, alpha ** 2 - 2.0 * float(E[k])
+        disc = qb ** 2 - 4 * qa * qc
+        root = np.sqrt(np.maximum(disc, 0.0))
+        T, a1, j1, alpha, beta, disc = (np.concatenate([v, v]) for v in (T, a1, j1, alpha, beta, disc))
+        x_e = np.concatenate([(-qb - root) / (2 * qa), (-qb + root) / (2 * qa)])
+        v_e = alpha - beta * x_e
+        a_e, j_e = w2 * x_e, w2 * v_e
+        trail = x_e + v_e * T + T ** 2 * (0.35 * a_e + 0.15 * a1) + T ** 3 * (j_e / 20.0 - j1 / 30.0)
+        # the double-support jerk j_e (1 - u) + j1 u + 6 c u (1 - u), u in [0, 1]
+        c = (a1 - a_e) / T - 0.5 * (j_e + j1)
+        u = _TAU_PLAN[:, None]
+        jerk = np.max(np.abs(j_e * (1 - u) + j1 * u + 6 * c * u * (1 - u)), axis=0)
+        keep = ((disc >= 0) & (x_e >= _HC_AHEAD_LIMITS[0] * sc) & (x_e <= _HC_AHEAD_LIMITS[1] * sc)
+                & (v_e >= _V_HC_MIN) & (jerk <= _DS_JERK_MAX)
+                & (trail >= _TRAIL_LIMITS[0] * sc) & (trail <= _TRAIL_LIMITS[1] * sc)
+                & (float(x0[k + 1]) - (trail - x_e) >= -_HC_MAX_BEHIND * sc))
+        lo, hi = _SS_FIRST if k == 0 else _SS_RANGE
+        dist = (np.abs(T - ds_target[k]) / 0.05 + np.abs(x_e - ahead[k]) / (0.03 * sc)
+                + np.abs(a1 / a_lipm - 1.0) + np.abs(j1 / j_lipm - 1.0))
+        for i in np.flatnonzero(keep)[np.argsort(dist[keep], kind="stable")]:
+            t_ss = pendulum.time_to_reach(float(x0[k]), float(xdot0[k]), omega, float(x_e[i]))
+            if lo <= t_ss <= hi:
+                return t_ss, float(T[i]), float(x_e[i]), float(trail[i]), (float(a1[i]), float(j1[i]))
+        return None
+
+    def pushed(k: int, start: tuple[float, float],
+               free_end: bool) -> tuple[np.ndarray, float, float, float, tuple[float, float]]:
+        """A pushed step k: the COM (minus ankle k) follows one septic from the toe-off k
+        state (acceleration and jerk ``start``) to the toe-off k+1 state (position trail_k; C3
+        at both), through heel contact k+1 where double support k+1 starts. The toe-off k+1
+        acceleration and jerk are the LIPM ones unless ``free_end`` (no ballistic single support
+        next to that toe-off), then fractions of them (the centre of pressure between ankle and
+        heel at toe-off). Among step durations, trail_k and those fractions on a grid, the one
+        with the smallest peak |jerk| that keeps the COM moving forward, the acceleration
+        moderate, and has a heel-contact split with plausible geometry and durations (the
+        double support nearest the drawn one). Returns (coefficients in t, step duration,
+        single-support duration, trail_k, toe-off k+1 acceleration and jerk)."""
+        a1, j1 = toe_off_acc_jerk(k + 1)
+        fa, fj = (_FREE_ACC, _FREE_JERK) if free_end else (np.ones(1), np.ones(1))
+        lo, hi = _SS_FIRST if k == 0 else _SS_PUSHED
+        T = np.linspace(lo + _DS_RANGE[0], hi + _DS_RANGE[1], _STEP_GRID)[:, None, None, None]
+        trail = np.linspace(*_TRAIL_LIMITS, _TRAIL_GRID)[None, :, None, None] * sc
+        a_end = a1 * fa[None, None, :, None]
+        j_end = j1 * fj[None, None, None, :]
+        c = _septic(float(x0[k]), float(xdot0[k]), start[0], start[1], trail, float(xdot0[k + 1]), a_end, j_end, T)
+        Tb = T[..., None]
+        x = c @ _D[0]
+        v, acc, jerk = (c @ _D[1]) / Tb, (c @ _D[2]) / Tb ** 2, (c @ _D[3]) / Tb ** 3
+        moving = (np.min(v, axis=-1) >= _V_SLOWEST) & (np.max(np.abs(acc), axis=-1) <= _ACC_MAX)
+        # heel contact at tau: single support tau T, double support (1 - tau) T
+        t_hc = _TAU_PLAN * Tb
+        timing = (t_hc >= lo) & (t_hc <= hi) & (Tb - t_hc <= _DS_RANGE[1])
+        behind = trail[..., None] - float(x0[k + 1]) - x           # landing ankle ahead of the COM
+        geometry = (x >= _HC_AHEAD_LIMITS[0] * sc) & (x <= _HC_AHEAD_LIMITS[1] * sc) & (v >= _V_HC_MIN)
+        # in turn: all limits; a shorter double support; somewhat longer legs; anything
+        for split in (timing & geometry & (Tb - t_hc >= _DS_RANGE[0]) & (behind <= _HC_MAX_BEHIND * sc),
+                      timing & geometry & (Tb - t_hc >= _DS_MIN_S) & (behind <= _HC_MAX_BEHIND * sc),
+                      timing & (Tb - t_hc >= _DS_MIN_S) & (behind <= (_HC_MAX_BEHIND + 0.02) * sc),
+                      timing & (Tb - t_hc >= _DS_MIN_S)):
+            ok = moving & np.any(split, axis=-1)
+            if np.any(ok):
+                break
+        else:
+            raise RuntimeError(f"synthetic gait: no plausible step {k} (toe-off energies {E[k]:.3f} -> {E[k + 1]:.3f})")
+        peak = np.where(ok, np.max(np.abs(jerk), axis=-1), np.inf)
+        i, j, p, q = np.unravel_index(np.argmin(peak), peak.shape)
+        taus = np.flatnonzero(split[i, j, p, q])
+        T_step = float(T[i, 0, 0, 0])
+        u = taus[np.argmin(np.abs((1.0 - _TAU_PLAN[taus]) * T_step - ds_target[k]))]
+        coeffs = c[i, j, p, q] / T_step ** np.arange(8)          # in t (s) from toe-off k
+        return (coeffs, T_step, float(_TAU_PLAN[u]) * T_step, float(trail[0, j, 0, 0]),
+                (float(a_end[0, 0, p, 0]), float(j_end[0, 0, 0, q])))
+
+    def last(start: tuple[float, float]) -> tuple[np.ndarray, float, float]:
+        """The last single support (the recording ends in it): one septic from the toe-off n
+        state (acceleration and jerk ``start``) to a heel-contact state after the recording
+        (x_e ahead of ankle n, slowing down to v_e, no acceleration or jerk there); among
+        durations, x_e and v_e on a grid the smoothest that keeps the COM moving forward.
+        Returns (coefficients in t, duration, x_e)."""
+        T = np.linspace(*_SS_LAST, _STEP_GRID)[:, None, None]
+        x_e = np.linspace(*_HC_AHEAD_LIMITS, _TRAIL_GRID)[None, :, None] * sc
+        v_e = _V_LAST[None, None, :]
+        c = _septic(float(x0[n]), float(xdot0[n]), start[0], start[1], x_e, v_e, 0.0, 0.0, T)
+        Tb = T[..., None]
+        v, acc, jerk = (c @ _D[1]) / Tb, (c @ _D[2]) / Tb ** 2, (c @ _D[3]) / Tb ** 3
+        ok = (np.min(v, axis=-1) >= _V_SLOWEST) & (np.max(np.abs(acc), axis=-1) <= _ACC_MAX)
+        peak = np.max(np.abs(jerk), axis=-1) + np.where(ok, 0.0, 1e3)
+        i, j, q = np.unravel_index(np.argmin(peak), peak.shape)
+        T_ss = float(T[i, 0, 0])
+        return c[i, j, q] / T_ss ** np.arange(8), T_ss, float(x_e[0, j, 0])
+
+    # Ballistic steps first, from the last: the toe-off before one keeps the LIPM acceleration
+    # and jerk; the one after it too unless a pushed step follows.
+    plans: list[tuple[float, float, float, float, tuple[float, float]] | None] = [None] * (n + 1)
+    for k in range(n - 1, -1, -1):
+        plans[k] = ballistic(k, free_end=plans[k + 1] is None)
+    # acceleration and jerk at each toe-off (toe-off 0 before a pushed step: the centre of
+    # pressure half-way from the ankle to the COM, half the LIPM jerk)
+    to_aj: list[tuple[float, float]] = [toe_off_acc_jerk(0) if plans[0] else
+                                        (0.5 * toe_off_acc_jerk(0)[0], 0.5 * toe_off_acc_jerk(0)[1])]
     model = _Model()
     model.z_ds = ankle_h + l_z
     # Phase boundaries are int ns relative to toe-off 0 (the event times), as floats in s.
     o_ns = [0]
     h_ns: list[int] = []
     for k in range(n + 1):
-        # COM shift in the following double support ~ its duration x mean velocity; the
-        # landing ankle at most _HC_MAX_BEHIND ahead of the COM.
-        v_to = float(xdot0[k + 1])
-        shift_hi = float(x0[k + 1]) + _HC_MAX_BEHIND * sc
-        shift = min(_SHIFT_MIN * sc, shift_hi)
         t_to = o_ns[-1] / NS_PER_S
-        for _ in range(6):
-            ss = single(k, t_to, float(trail[k]) - shift, v_to, float(ds_target[k]))
-            v_end = float(ss.state(np.array(t_to + ss.duration))[1])
-            shift = float(np.clip(ds_target[k] * 0.5 * (v_end + v_to), _SHIFT_MIN * sc, shift_hi))
-        ss = single(k, t_to, float(trail[k]) - shift, v_to, float(ds_target[k]))
+        xk, vk = float(x0[k]), float(xdot0[k])
+        plan = plans[k]
+        if plan is not None:
+            T_ss, T_ds, _, trail_k, aj = plan
+            T_ss = round(T_ss * NS_PER_S) / NS_PER_S
+            ss = _Single(t_to, T_ss, float(ankles[k + 1]), xk, vk, omega, np.zeros(1), rise(T_ss))
+            to_aj.append(aj)
+        else:
+            if k == n:
+                coeffs, T_ss, x_e = last(to_aj[k])
+                T_ds, step_k = 0.0, x_e + _LAST_LANDING * sc
+            else:
+                coeffs, T_step, T_ss, trail_k, aj = pushed(k, to_aj[k], plans[k + 1] is None)
+                to_aj.append(aj)
+                T_ds = T_step - round(T_ss * NS_PER_S) / NS_PER_S
+            T_ss = round(T_ss * NS_PER_S) / NS_PER_S
+            # the ankle torque that makes the LIPM follow the polynomial: x'' - omega^2 x
+            push = np.append(coeffs[2:] * np.arange(2, 8) * np.arange(1, 7), [0.0, 0.0]) - w2 * coeffs
+            ss = _Single(t_to, T_ss, float(ankles[k + 1]), xk, vk, omega, push, rise(T_ss), poly=coeffs)
+        if k < n:
+            step_k = trail_k - float(x0[k + 1])
+        ankles[k + 2] = ankles[k + 1] + step_k
         model.bounds.append(t_to)
         model.phases.append(ss)
         h_ns.append(o_ns[-1] + round(ss.duration * NS_PER_S))
         if k == n:
             break
         t_hc = h_ns[-1] / NS_PER_S
-        s_end, v_end, acc_end = (float(np.asarray(v)) for v in ss.state(np.array(t_hc)))
-        p_to = ankles[k + 2] + x0[k + 1]
-        T_ds = float(np.clip((p_to - s_end) / (0.5 * (v_end + v_to)), *_DS_RANGE))
+        s_end, v_end, acc_end, jerk_end = (float(np.asarray(v)) for v in ss.state3(np.array(t_hc)))
         o_ns.append(h_ns[-1] + round(T_ds * NS_PER_S))
         T_ds = (o_ns[-1] - h_ns[-1]) / NS_PER_S
-        c = quintic_coefficients(s_end, v_end, acc_end, p_to, v_to, toe_off_acc(k + 1), T_ds)
+        c = septic_coefficients(s_end, v_end, acc_end, jerk_end, float(ankles[k + 2] + x0[k + 1]),
+                                float(xdot0[k + 1]), *to_aj[k + 1], T_ds)
         model.bounds.append(t_hc)
         model.phases.append((t_hc, T_ds, c))
 
