@@ -24,7 +24,7 @@ import numpy as np
 from ballistic_ros.bagio import decode_pointcloud_xyz, decode_wrench_fz
 from ballistic_ros.core.errors import InputError
 
-__all__ = ['pointcloud_layout', 'pointcloud_xyz_many', 'wrench_fz_many']
+__all__ = ['pointcloud_layout', 'pointcloud_xyz_block', 'pointcloud_xyz_many', 'wrench_fz_many']
 
 NS_PER_S = 1_000_000_000
 _LE_HEADER = (0, 1)  # CDR encapsulation: representation id 0x0001 = CDR little-endian
@@ -134,18 +134,15 @@ def pointcloud_layout(raw: bytes) -> tuple[int, int, int] | None:
     return 4 + pos, height * width, point_step
 
 
-def pointcloud_xyz_many(raws: Sequence[bytes]) -> tuple[np.ndarray, list[np.ndarray | None],
-                                                         list[tuple[int, str]]]:
-    """Decode serialized ``sensor_msgs/msg/PointCloud2`` messages: ``(stamps_ns, xyz, bad)``.
-
-    xyz[i] is the (N, 3) float64 array :func:`ballistic_ros.bagio.decode_pointcloud_xyz` returns for
-    message i (None for a bad one); bad: ``(index, reason)`` of malformed messages. Messages with the
-    same length and the same bytes outside the stamp and the point data (the usual case: one driver,
-    one marker set) are decoded together.
-    """
+def _pointcloud_groups(raws: Sequence[bytes]) -> tuple[
+        np.ndarray, list[tuple[list[int], np.ndarray]], dict[int, np.ndarray], list[tuple[int, str]]]:
+    """The decoding shared by :func:`pointcloud_xyz_many` and :func:`pointcloud_xyz_block`:
+    ``(stamps, groups, single, bad)``: groups of messages decoded together as ``(indices, xyz
+    (k, points, 3))``, the others decoded one by one ``{index: (points, 3)}``, and the bad ones."""
     n = len(raws)
     stamps = np.zeros(n, dtype=np.int64)
-    xyz: list[np.ndarray | None] = [None] * n
+    groups: list[tuple[list[int], np.ndarray]] = []
+    single: dict[int, np.ndarray] = {}
     bad: list[tuple[int, str]] = []
     slow: list[int] = []
     for length, idx in _groups(raws).items():
@@ -168,18 +165,15 @@ def pointcloud_xyz_many(raws: Sequence[bytes]) -> tuple[np.ndarray, list[np.ndar
         same = np.all(mat[:, 12:data_off] == mat[0, 12:data_off], axis=1) & (mat[:, 1] == _LE_HEADER[1]) \
             & (mat[:, 0] == _LE_HEADER[0])
         rows = np.flatnonzero(same)
-        if len(rows) and points:
-            data = mat[rows, data_off:data_off + points * step].reshape(len(rows), points, step)
-            values = np.ascontiguousarray(data[:, :, :12]).view('<f4').astype(np.float64)
-            st = _stamps(mat[rows])
-            for r, i in enumerate(np.asarray(idx)[rows].tolist()):
-                stamps[i] = st[r]
-                xyz[i] = values[r]
-        elif len(rows):
-            st = _stamps(mat[rows])
-            for r, i in enumerate(np.asarray(idx)[rows].tolist()):
-                stamps[i] = st[r]
-                xyz[i] = np.empty((0, 3), dtype=np.float64)
+        if len(rows):
+            sel = np.asarray(idx)[rows]
+            stamps[sel] = _stamps(mat[rows])
+            if points:
+                data = mat[rows, data_off:data_off + points * step].reshape(len(rows), points, step)
+                values = np.ascontiguousarray(data[:, :, :12]).view('<f4').astype(np.float64)
+            else:
+                values = np.empty((len(rows), 0, 3), dtype=np.float64)
+            groups.append((sel.tolist(), values))
         slow += [idx[r] for r in np.flatnonzero(~same)]
     for i in sorted(slow):
         try:
@@ -188,5 +182,53 @@ def pointcloud_xyz_many(raws: Sequence[bytes]) -> tuple[np.ndarray, list[np.ndar
             bad.append((i, str(err)))
             continue
         stamps[i] = stamp
+        single[i] = pts
+    return stamps, groups, single, bad
+
+
+def pointcloud_xyz_many(raws: Sequence[bytes]) -> tuple[np.ndarray, list[np.ndarray | None],
+                                                         list[tuple[int, str]]]:
+    """Decode serialized ``sensor_msgs/msg/PointCloud2`` messages: ``(stamps_ns, xyz, bad)``.
+
+    xyz[i] is the (N, 3) float64 array :func:`ballistic_ros.bagio.decode_pointcloud_xyz` returns for
+    message i (None for a bad one); bad: ``(index, reason)`` of malformed messages. Messages with the
+    same length and the same bytes outside the stamp and the point data (the usual case: one driver,
+    one marker set) are decoded together.
+    """
+    stamps, groups, single, bad = _pointcloud_groups(raws)
+    xyz: list[np.ndarray | None] = [None] * len(raws)
+    for idx, values in groups:
+        for r, i in enumerate(idx):
+            xyz[i] = values[r]
+    for i, pts in single.items():
         xyz[i] = pts
     return stamps, xyz, bad
+
+
+def pointcloud_xyz_block(raws: Sequence[bytes], points: int) -> tuple[
+        np.ndarray, np.ndarray, np.ndarray, dict[int, np.ndarray], list[tuple[int, str]]]:
+    """As :func:`pointcloud_xyz_many`, as one array: ``(stamps_ns, xyz, ok, other, bad)``.
+
+    xyz: (n, points, 3) float64, row i the points of message i when it has ``points`` points (ok[i]),
+    NaN otherwise; other: ``{i: (M, 3)}`` for well-formed messages with another point count; bad:
+    ``(index, reason)`` of malformed messages. The values equal those of pointcloud_xyz_many.
+    """
+    n = len(raws)
+    stamps, groups, single, bad = _pointcloud_groups(raws)
+    xyz = np.full((n, points, 3), np.nan)
+    ok = np.zeros(n, dtype=bool)
+    other: dict[int, np.ndarray] = {}
+    for idx, values in groups:
+        if values.shape[1] == points:
+            xyz[idx] = values
+            ok[idx] = True
+        else:
+            for r, i in enumerate(idx):
+                other[i] = values[r]
+    for i, pts in single.items():
+        if pts.shape == (points, 3):
+            xyz[i] = pts
+            ok[i] = True
+        else:
+            other[i] = pts
+    return stamps, xyz, ok, other, bad

@@ -72,8 +72,11 @@ from __future__ import annotations
 
 import argparse
 import csv
+import gc
+import io
 import math
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -83,6 +86,7 @@ from collections import defaultdict, deque
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
+from itertools import islice
 from pathlib import Path
 from typing import IO, Any, NoReturn
 
@@ -92,8 +96,9 @@ from ballistic_ros import bagio, bulk, wire
 from ballistic_ros.core import pendulum
 from ballistic_ros.core.config import Config, load_config
 from ballistic_ros.core.errors import BagError, BallisticError, ConfigError, InputError
-from ballistic_ros.core.pipeline import Pipeline, Record
+from ballistic_ros.core.pipeline import MarkerChunk, Pipeline, Record
 from ballistic_ros.core.records import (
+    NS_PER_S,
     ComSample,
     GaitEvent,
     QualityIssue,
@@ -137,6 +142,11 @@ SUMMARY_HEADER: tuple[str, ...] = ('bag', 'status', 'steps', 'violations', 'ener
 
 #: Messages decoded together (bulk decoding works per chunk; memory is a few MB).
 CHUNK_MESSAGES = 8192
+#: Longest stretch of log time (ns) fed to the pipeline as one slice (one batch call per stream).
+SLICE_NS = 100_000_000
+#: Safety margin (ns) in the timing conditions for feeding a slice stream by stream.
+_SAFETY_NS = 2_000_000
+_MARKER_STREAM = '\0markers'   # the marker stream's key in the stream state (not a topic name)
 
 _MARKERS, _LOAD, _REFERENCE = 0, 1, 2
 _MALFORMED = -1
@@ -309,16 +319,31 @@ CopyFn = Callable[[str, str, int, bytes], None]
 
 
 class _Feeder:
-    """Reads a bag in log-time order, bulk-decodes chunks and drives a Pipeline."""
+    """Reads a bag in log-time order, bulk-decodes chunks and drives a Pipeline.
+
+    Each decoded chunk (CHUNK_MESSAGES messages) is fed in slices of at most SLICE_NS of log time, in bag
+    order: per slice the load samples of each topic in one ``add_loads`` call, the reference events, then
+    the marker frames (``feed_markers`` over one ``prepare_markers`` of the chunk's frames). Each stream
+    stays in its bag order and none runs more than a slice ahead of another, so the pipeline computes what
+    message-by-message feeding computes (see core/gait_events.py, "Determinism"). ``per_message=True``
+    feeds message by message instead (the reference the tests compare with).
+    """
 
     def __init__(self, plan: BagPlan, cfg: Config, pipe: Pipeline,
-                 tap: Callable[[list[str], list[int], list[int]], None] | None = None) -> None:
+                 tap: Callable[[int | None, dict[str, np.ndarray]], None] | None = None,
+                 per_message: bool = False) -> None:
         self.plan = plan
         self.cfg = cfg
         self.pipe = pipe
-        self.tap = tap  # sees (topics, codes, stamps) of every decoded chunk
+        self.tap = tap  # sees (first load stamp, {load topic: stamps}) of every decoded chunk
+        self.per_message = per_message
         self.malformed: dict[str, int] = defaultdict(int)
         self.frames_ok = 0
+        # stream state across chunks (see _regular_slices)
+        self._prev_stamp: dict[str, int] = {}     # newest stamp per stream
+        self._prev_finite: dict[str, int] = {}    # newest stamp with a finite value per stream
+        self._first_load: int | None = None       # first load stamp of the bag
+        self._newest = np.iinfo(np.int64).min     # newest stamp on any stream
 
     def _malformed(self, topic: str, stamp_ns: int, reason: str) -> list[Record]:
         self.malformed[topic] += 1
@@ -340,23 +365,36 @@ class _Feeder:
         last_log = self.plan.start_ns
         if topics == []:
             return
-        for topic, msgtype, log_ns, raw in bagio.iter_raw(self.plan.bag, topics):
-            last_log = log_ns
-            if copy is not None:
+        process = self._process_per_message if self.per_message else self._process
+        messages = bagio.iter_raw(self.plan.bag, topics)
+        if copy is None:   # only the pipeline's topics are read: take them a chunk at a time
+            while True:
+                batch = list(islice(messages, CHUNK_MESSAGES))
+                if not batch:
+                    break
+                batch_topics, _types, batch_log, batch_raw = (list(c) for c in zip(*batch))
+                del batch
+                last_log = batch_log[-1]
+                yield from process(batch_topics, batch_raw, batch_log)
+                if progress is not None:
+                    progress.advance(len(batch_topics))
+        else:
+            for topic, msgtype, log_ns, raw in messages:
+                last_log = log_ns
                 copy(topic, msgtype, log_ns, raw)
-            done += 1
-            if topic in kinds:
-                batch_topics.append(topic)
-                batch_raw.append(raw)
-                batch_log.append(log_ns)
-                if len(batch_topics) >= CHUNK_MESSAGES:
-                    yield from self._process(batch_topics, batch_raw, batch_log)
-                    batch_topics, batch_raw, batch_log = [], [], []
-                    if progress is not None:
-                        progress.advance(done)
-                        done = 0
-        if batch_topics:
-            yield from self._process(batch_topics, batch_raw, batch_log)
+                done += 1
+                if topic in kinds:
+                    batch_topics.append(topic)
+                    batch_raw.append(raw)
+                    batch_log.append(log_ns)
+                    if len(batch_topics) >= CHUNK_MESSAGES:
+                        yield from process(batch_topics, batch_raw, batch_log)
+                        batch_topics, batch_raw, batch_log = [], [], []
+                        if progress is not None:
+                            progress.advance(done)
+                            done = 0
+            if batch_topics:
+                yield from process(batch_topics, batch_raw, batch_log)
         if progress is not None:
             progress.advance(done)
         tail: list[Record] = []
@@ -368,6 +406,232 @@ class _Feeder:
         if out:
             yield out
 
+    # ------------------------------------------------------------------------------------ decoding
+    def _decode_markers(self, raws: list[bytes]) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                           dict[int, np.ndarray], list[tuple[int, str]]]:
+        """(stamps, xyz (n, N, 3), ok, other point counts {j: (M, 3)}, bad) of one chunk's marker messages."""
+        n_markers = len(self.cfg.markers.markers)
+        if self.plan.markers_type == wire.POINTCLOUD2:
+            return bulk.pointcloud_xyz_block(raws, n_markers)
+        names = tuple(self.cfg.markers.markers)
+        n = len(raws)
+        stamps = np.zeros(n, dtype=np.int64)
+        xyz = np.full((n, n_markers, 3), np.nan)
+        ok = np.zeros(n, dtype=bool)
+        bad: list[tuple[int, str]] = []
+        for j, raw in enumerate(raws):
+            try:
+                stamps[j], xyz[j] = wire.decode_marker_array(raw, names)
+                ok[j] = True
+            except InputError as err:
+                bad.append((j, str(err)))
+        return stamps, xyz, ok, {}, bad
+
+    def _process(self, topics: list[str], raws: list[bytes], logs: list[int]) -> Iterator[list[Record]]:
+        """One decoded chunk, fed in slices of <= SLICE_NS of log time (see the class docstring)."""
+        n = len(topics)
+        kinds = self.plan.kinds
+        by_topic: dict[str, list[int]] = defaultdict(list)
+        for i, topic in enumerate(topics):
+            by_topic[topic].append(i)
+        log_arr = np.asarray(logs, dtype=np.int64)
+        cell = (log_arr - self.plan.start_ns) // SLICE_NS
+        bounds = np.concatenate([[0], np.flatnonzero(np.diff(cell)) + 1, [n]]).astype(np.int64)
+        # What is at each position: _LOAD (index into the topic's arrays), _MARKERS (index into the marker
+        # chunk), _REFERENCE (index into `singles`: malformed messages, references, odd-width frames).
+        what = np.full(n, _REFERENCE, dtype=np.int64)
+        index = np.zeros(n, dtype=np.int64)
+        singles: list[tuple[int, Any]] = []
+
+        def single(pos: int, code: int, value: Any) -> None:
+            index[pos] = len(singles)
+            singles.append((code, value))
+
+        loads: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}   # topic -> positions, stamps, fz
+        markers: tuple[np.ndarray, np.ndarray] = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
+        chunk: MarkerChunk | None = None
+        for topic, idx in by_topic.items():
+            kind = kinds[topic]
+            raws_t = [raws[i] for i in idx]
+            pos_all = np.asarray(idx, dtype=np.int64)
+            if kind == _LOAD:
+                st, fz, bad = bulk.wrench_fz_many(raws_t)
+                good = np.ones(len(idx), dtype=bool)
+                for j, reason in bad:
+                    good[j] = False
+                    single(idx[j], _MALFORMED, (topic, logs[idx[j]], reason))
+                pos = pos_all[good]
+                loads[topic] = (pos, st[good], fz[good])
+                what[pos] = _LOAD
+                index[pos] = np.arange(len(pos))
+            elif kind == _MARKERS:
+                st, xyz, ok, other, bad = self._decode_markers(raws_t)
+                for j, reason in bad:
+                    single(idx[j], _MALFORMED, (topic, logs[idx[j]], reason))
+                for j, pts in other.items():
+                    single(idx[j], _MARKERS, (topic, logs[idx[j]], int(st[j]), pts))
+                markers = (pos_all[ok], st[ok])
+                what[markers[0]] = _MARKERS
+                index[markers[0]] = np.arange(len(markers[0]))
+                chunk = self.pipe.prepare_markers(st[ok], xyz[ok])
+            else:
+                for i in idx:
+                    try:
+                        ev = wire.decode_event(raws[i])
+                    except InputError as err:
+                        single(i, _MALFORMED, (topic, logs[i], str(err)))
+                    else:
+                        single(i, _REFERENCE, ev)
+        regular = self._regular_slices(bounds, log_arr, loads, markers, np.flatnonzero(what == _REFERENCE))
+        if self.tap is not None:
+            first = min(((int(p[0]), int(st[0])) for p, st, _f in loads.values() if len(p)), default=None)
+            self.tap(None if first is None else first[1], {t: st for t, (_p, st, _f) in loads.items()})
+        pipe = self.pipe
+        marker_pos = markers[0]
+        load_list = [(t, np.searchsorted(p, bounds[1:]), s, f) for t, (p, s, f) in loads.items()]
+        starts = [0] * len(load_list)
+        values = {t: (s.tolist(), f.tolist()) for t, (_p, s, f) in loads.items()}
+        what_l, index_l = what.tolist(), index.tolist()
+        frames_before = self.frames_ok
+        for k in range(len(bounds) - 1):
+            out: list[Record] = []
+            if regular[k]:
+                for j, (topic, ends, st, fz) in enumerate(load_list):
+                    a, b = starts[j], int(ends[k])
+                    if b > a:
+                        out += pipe.add_loads(topic, st[a:b], fz[a:b])
+                if chunk is not None:
+                    out += pipe.feed_markers(chunk, int(np.searchsorted(marker_pos, bounds[k + 1])))
+            else:   # message by message, in bag order
+                for p in range(int(bounds[k]), int(bounds[k + 1])):
+                    code, i = what_l[p], index_l[p]
+                    if code == _LOAD:
+                        topic = topics[p]
+                        sl, fl = values[topic]
+                        out += pipe.add_load(topic, sl[i], fl[i])
+                    elif code == _MARKERS:
+                        assert chunk is not None
+                        out += pipe.feed_markers(chunk, i + 1)
+                    else:
+                        kind_s, value = singles[i]
+                        if kind_s == _MALFORMED:
+                            out += self._malformed(*value)
+                        elif kind_s == _REFERENCE:
+                            out += pipe.add_reference_event(value)
+                        else:  # a frame of another width: the pipeline rejects it
+                            self.frames_ok = frames_before + int(np.searchsorted(marker_pos, p))
+                            out += self._odd_frame(*value)
+            for j, (_topic, ends, _st, _fz) in enumerate(load_list):
+                starts[j] = int(ends[k])
+            if out:
+                yield out
+        self.frames_ok = frames_before + len(marker_pos)
+
+    def _regular_slices(self, bounds: np.ndarray, logs: np.ndarray,
+                        loads: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]],
+                        markers: tuple[np.ndarray, np.ndarray], singles: np.ndarray) -> np.ndarray:
+        """Which slices of a chunk may be fed stream by stream (True), which message by message (False).
+
+        A slice's loads go to the pipeline before its frames, each topic in one call. That computes what
+        bag-order feeding computes when every stream runs on: stamps increasing, every load topic sending
+        (a topic stalling, going silent, resuming or beginning late: silence and late samples depend on
+        the order), and when no gait event becomes known earlier than in bag order to the COM samples the
+        slice's frames label. A load event at h is released once every load topic passed h + load delay;
+        a sample t >= h is labelled at the frame of t + COM lag; if the loads' log time minus stamp is at
+        most `skew` above the frames' and load gaps are at most `gap`, bag order knows it there already
+        when skew + gap <= COM lag - load delay (the kinematic window for the auto source's merge). Slices
+        with malformed messages, reference events or frames of another width go message by message too.
+        """
+        n_slices = len(bounds) - 1
+        regular = np.ones(n_slices, dtype=bool)
+        ev = self.cfg.events
+        delay = int(round(max(ev.min_contact_s, ev.min_swing_s) * NS_PER_S)) + 1
+        window = int(getattr(getattr(self.pipe.events, 'kinematic', None), 'window_ns', 0) or 0.15 * NS_PER_S)
+        lag = int(self.cfg.lag_s * NS_PER_S)        # the realised COM lag (K + 1 samples) is longer
+        silence = int(round(ev.silence_s * NS_PER_S))
+        margin = min(lag, window) - delay - _SAFETY_NS
+        stall = silence - SLICE_NS - _SAFETY_NS      # a gap this long may start a silence within a slice
+        settle = silence + SLICE_NS + _SAFETY_NS     # silent this long: silent for both ways of feeding
+        if margin <= 0:
+            regular[:] = False
+        if len(singles):
+            regular[np.searchsorted(bounds, singles, side='right') - 1] = False
+        low, high = np.iinfo(np.int64).min, np.iinfo(np.int64).max
+        gap_max = np.zeros(n_slices, dtype=np.int64)
+        load_skew = np.full(n_slices, low, dtype=np.int64)
+        frame_skew = np.full(n_slices, high, dtype=np.int64)
+        newest = np.full(n_slices, low, dtype=np.int64)
+
+        def run_on(name: str, pos: np.ndarray, st: np.ndarray, finite: np.ndarray, skew: np.ndarray,
+                   op: Any, gap_limit: int) -> None:
+            """Stamps increasing, finite values, gaps; the latest finite stamp as of each slice."""
+            sl = np.searchsorted(bounds, pos, side='right') - 1
+            prev = self._prev_stamp.get(name)
+            prev_f = self._prev_finite.get(name)
+            if len(st):
+                regular[sl[np.diff(st, prepend=st[0] - 1 if prev is None else prev) <= 0]] = False
+                regular[sl[~finite]] = False
+                np.maximum.at(newest, sl, st)
+                op.at(skew, sl, logs[pos] - st)
+                self._prev_stamp[name] = int(st[-1])
+            fst, fsl = st[finite], sl[finite]
+            if len(fst):
+                gaps = np.diff(fst, prepend=fst[0] if prev_f is None else prev_f)
+                if prev_f is None and name != _MARKER_STREAM:
+                    regular[fsl[0]] = False     # a load topic's first sample: the start, or it joins late
+                regular[fsl[gaps > gap_limit]] = False
+                if name != _MARKER_STREAM:   # (late frames only delay the labelling: bag order knows more)
+                    np.maximum.at(gap_max, fsl, gaps)
+            # slices without a sample: is the stream stalling (silence coming) there?
+            j = np.searchsorted(fsl, np.arange(n_slices), side='left') - 1   # last finite sample before
+            last = np.where(j >= 0, fst[np.maximum(j, 0)] if len(fst) else 0,
+                            prev_f if prev_f is not None else low)
+            empty = np.ones(n_slices, dtype=bool)
+            empty[fsl] = False
+            stalled_by[name] = (empty, last)
+            if len(fst):
+                self._prev_finite[name] = int(fst[-1])
+
+        stalled_by: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        for topic, kind in self.plan.kinds.items():
+            if kind == _LOAD:
+                pos, st, fz = loads.get(topic, (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)))
+                run_on(topic, pos, st, np.isfinite(fz), load_skew, np.maximum, margin)
+        m_pos, m_st = markers
+        run_on(_MARKER_STREAM, m_pos, m_st, np.ones(len(m_st), dtype=bool), frame_skew, np.minimum, stall)
+        np.maximum.accumulate(newest, out=newest)
+        newest = np.maximum(newest, self._newest)
+        if n_slices:
+            self._newest = int(newest[-1])
+        first = self._first_load
+        if first is None:
+            firsts = [(int(p[0]), int(st[0])) for (p, st, _f) in loads.values() if len(p)]
+            first = self._first_load = min(firsts)[1] if firsts else None
+        for name, (empty, last) in stalled_by.items():
+            if name == _MARKER_STREAM:
+                stalling = empty & (last != low) & (newest - last > stall) & (newest - last <= settle)
+            else:
+                since = np.where(last != low, last, first if first is not None else low)
+                stalling = empty & ((since == low) | (newest - since <= settle))
+            regular &= ~stalling
+        frames = frame_skew != high
+        skew = np.where(frames & (load_skew != low), load_skew - np.where(frames, frame_skew, 0), 0)
+        regular &= np.maximum(skew, 0) + gap_max <= margin
+        return regular
+
+    def _odd_frame(self, topic: str, log_ns: int, stamp: int, pts: np.ndarray) -> list[Record]:
+        """A marker frame of another width than the marker set's: the pipeline rejects it (InputError,
+        its message), before any state changes."""
+        try:
+            self.pipe.add_markers(stamp, pts)
+        except InputError as err:
+            if not self.frames_ok:  # the very first frame: the bag does not fit the marker set
+                raise BagError(f'{self.plan.bag}: {topic}: {_one_line(err)} (wrong marker set? '
+                               f'see marker_set / markers.names)') from None
+            return self._malformed(topic, log_ns, str(err))
+        raise AssertionError(f'a marker frame of shape {pts.shape} was accepted')
+
+    # ----------------------------------------------------------------- message by message (reference)
     def _decode(self, topics: list[str], raws: list[bytes], logs: list[int]) -> tuple[
             list[int], list[int], list[Any]]:
         """Per message: code (_MARKERS/_LOAD/_REFERENCE/_MALFORMED), stamp (ns), value."""
@@ -408,10 +672,18 @@ class _Feeder:
                         codes[i], stamps[i], values[i] = _MALFORMED, logs[i], str(err)
         return codes, stamps, values
 
-    def _process(self, topics: list[str], raws: list[bytes], logs: list[int]) -> Iterator[list[Record]]:
+    def _process_per_message(self, topics: list[str], raws: list[bytes],
+                             logs: list[int]) -> Iterator[list[Record]]:
         codes, stamps, values = self._decode(topics, raws, logs)
         if self.tap is not None:
-            self.tap(topics, codes, stamps)
+            per_topic: dict[str, list[int]] = defaultdict(list)
+            first: int | None = None
+            for topic, code, stamp in zip(topics, codes, stamps):
+                if code == _LOAD:
+                    per_topic[topic].append(stamp)
+                    if first is None:
+                        first = stamp
+            self.tap(first, {t: np.array(s, dtype=np.int64) for t, s in per_topic.items()})
         pipe = self.pipe
         add_load, add_markers = pipe.add_load, pipe.add_markers
         for i, code in enumerate(codes):
@@ -455,6 +727,13 @@ def _b(v: bool) -> str:
     return 'true' if v else 'false'
 
 
+_isfinite = math.isfinite
+#: A com.csv line: time, stance, com_x, com_xdot, the 18 lab/left/right values, interpolated, quality.
+_COM_LINE = '%s,%s,' + ','.join(['%.9g'] * 20) + ',%s,%s\n'
+#: Characters that make csv.writer quote a field.
+_CSV_SPECIAL = re.compile(r'[,"\r\n]')
+
+
 class _LoadGaps:
     """Intervals without samples on each load topic (for com.csv's quality column); bounded memory."""
 
@@ -464,11 +743,30 @@ class _LoadGaps:
         self.gaps: dict[str, deque[tuple[int, int]]] = {t: deque() for t in topics}
         self.first: int | None = None
 
-    def chunk(self, topics: list[str], codes: list[int], stamps: list[int]) -> None:
-        """Feeder tap: the stamps of a decoded chunk's load messages."""
-        for topic, code, stamp in zip(topics, codes, stamps):
-            if code == _LOAD:
-                self.sample(topic, stamp)
+    def chunk(self, first_ns: int | None, stamps: dict[str, np.ndarray]) -> None:
+        """Feeder tap: the stamps of a decoded chunk's load samples per topic (in order), and the first
+        of them in bag order. The same as :meth:`sample` for each sample in bag order (a topic's gaps
+        only depend on its own stamps and on the first load stamp of the bag)."""
+        if self.first is None:
+            self.first = first_ns
+        silence = self.silence_ns
+        for topic, st in stamps.items():
+            if not len(st):
+                continue
+            last = self.last[topic]
+            gaps = self.gaps[topic]
+            if last is None:
+                s0 = int(st[0])
+                if self.first is not None and s0 - self.first > silence:
+                    gaps.append((self.first, s0))
+                prev = st[:-1]
+                cur = st[1:]
+            else:
+                prev = np.concatenate([[last], st[:-1]])
+                cur = st
+            for k in np.flatnonzero(cur - prev > silence).tolist():
+                gaps.append((int(prev[k]), int(cur[k])))
+            self.last[topic] = int(st[-1])
 
     def sample(self, topic: str, stamp_ns: int) -> None:
         last = self.last[topic]
@@ -552,6 +850,7 @@ class _Sink:
         self.steps_csv = self._csv(out_dir / 'steps.csv', STEPS_HEADER)
         self.events_csv = self._csv(out_dir / 'events.csv', EVENTS_HEADER)
         self.com_csv = self._csv(out_dir / 'com.csv', COM_HEADER)
+        self.com_file = self.files[-1]   # com.csv rows are formatted here and written per batch
         self.quality_csv = self._csv(out_dir / 'quality.csv', QUALITY_HEADER)
         self.steps: list[Step] = []
         self.issues = 0
@@ -581,6 +880,9 @@ class _Sink:
 
     def records(self, recs: list[Record]) -> None:
         w = self.writer.write
+        pipe = self.pipe
+        labeled = pipe.labeled if pipe.label_com else None
+        com_rows: list[str] = []
         for r in recs:
             if isinstance(r, SegmentFrame):
                 w(self.t_segments, r.stamp_ns, wire.encode_segments(r))
@@ -590,9 +892,14 @@ class _Sink:
                 if r.stamp_ns > self.newest_ns:
                     self.newest_ns = r.stamp_ns
             elif isinstance(r, ComSample):
-                lab = self.pipe.label(r)
+                if labeled is not None:
+                    lab = labeled.popleft()  # labelled by the pipeline when it emitted the sample
+                    if lab.sample is not r:
+                        raise AssertionError('COM labels out of step with the COM samples')
+                else:
+                    lab = pipe.label(r)
                 w(self.t_com, r.stamp_ns, wire.encode_com(r, lab.stance, lab.com_x, lab.com_xdot))
-                self._com_row(r, lab.stance, lab.com_x, lab.com_xdot)
+                com_rows.append(self._com_row(r, lab.stance, lab.com_x, lab.com_xdot))
             elif isinstance(r, GaitEvent):
                 w(self.t_events, r.stamp_ns, wire.encode_event(r, self.subject))
                 self.events_csv.writerow([format_time_ns(r.stamp_ns), r.foot, r.kind, r.source])
@@ -606,24 +913,36 @@ class _Sink:
             elif isinstance(r, QualityIssue):
                 w(self.t_warnings, r.stamp_ns, wire.encode_issue(r, self.subject))
                 self._quality(r.stamp_ns, r.node, r.level, r.message)
+        if com_rows:
+            self.com_file.write(''.join(com_rows))
 
-    def _com_row(self, s: ComSample, stance: str | None, com_x: float, com_xdot: float) -> None:
+    def _com_row(self, s: ComSample, stance: str | None, com_x: float, com_xdot: float) -> str:
+        """One com.csv line: what csv.writer writes for the row of format_value strings."""
+        lab = s.lab.tolist()
+        values = (*lab, *s.lab_vel.tolist(), *s.rel_left.tolist(), *s.rel_left_vel.tolist(),
+                  *s.rel_right.tolist(), *s.rel_right_vel.tolist())
         notes: list[str] = []
-        if not s.valid:
+        if not (_isfinite(lab[0]) and _isfinite(lab[1]) and _isfinite(lab[2])):   # not s.valid
             notes.append('com_invalid')
         missing = self.missing
-        while missing and missing[0][0] < s.stamp_ns:
+        stamp = s.stamp_ns
+        while missing and missing[0][0] < stamp:
             missing.popleft()
-        if missing and missing[0][0] == s.stamp_ns:
+        if missing and missing[0][0] == stamp:
             notes.append('missing:' + '+'.join(missing.popleft()[1]))
-        notes += [f'load_gap:{t}' for t in self.gaps.at(s.stamp_ns, self.newest_ns)]
-        f = format_value
-        self.com_csv.writerow([
-            format_time_ns(s.stamp_ns), stance or '', f(com_x), f(com_xdot),
-            *(f(v) for v in s.lab.tolist()), *(f(v) for v in s.lab_vel.tolist()),
-            *(f(v) for v in s.rel_left.tolist()), *(f(v) for v in s.rel_left_vel.tolist()),
-            *(f(v) for v in s.rel_right.tolist()), *(f(v) for v in s.rel_right_vel.tolist()),
-            _b(s.interpolated), ';'.join(notes)])
+        gaps = self.gaps.at(stamp, self.newest_ns)
+        if gaps:
+            notes += [f'load_gap:{t}' for t in gaps]
+        quality = ';'.join(notes)
+        if _CSV_SPECIAL.search(quality):   # needs csv quoting (a topic name with a comma...)
+            buf = io.StringIO()
+            csv.writer(buf, lineterminator='\n').writerow(
+                [format_time_ns(stamp), stance or '', format_value(com_x), format_value(com_xdot),
+                 *(format_value(v) for v in values), _b(s.interpolated), quality])
+            return buf.getvalue()
+        # '%.9g' % v is format_value(v) (the same float formatting, for every float incl. nan/inf/-0)
+        return _COM_LINE % (format_time_ns(stamp), stance or '', float(com_x), float(com_xdot), *values,
+                            'true' if s.interpolated else 'false', quality)
 
     def close(self) -> None:
         for f in self.files:
@@ -665,14 +984,15 @@ def _copier(writer: bagio.BagWriter, plan: BagPlan, store: Any, notes: list[str]
 
 def convert_bag(bag: str | os.PathLike[str], out_dir: str | os.PathLike[str], cfg: Config,
                 storage: str = 'mcap', with_inputs: bool = False,
-                progress: Progress | None = None) -> BagSummary:
+                progress: Progress | None = None, *, per_message: bool = False) -> BagSummary:
     """Convert one bag into ``out_dir`` (created; must not exist). BallisticError on failure (out_dir may
-    then hold partial files: the caller removes it)."""
+    then hold partial files: the caller removes it). ``per_message``: feed the pipeline message by
+    message instead of in slices (slower; the same outputs: the reference of the tests)."""
     t_start = time.perf_counter()
     plan = plan_bag(bag, cfg)
     out = Path(out_dir)
     out.mkdir()
-    pipe = Pipeline(cfg)
+    pipe = Pipeline(cfg, label_com=not per_message)
     store = bagio.bag_typestore(plan.bag) if with_inputs else None
     summary = BagSummary(_bag_name(plan.bag))
     copy_notes: list[str] = []
@@ -680,7 +1000,7 @@ def convert_bag(bag: str | os.PathLike[str], out_dir: str | os.PathLike[str], cf
         sink = _Sink(out, cfg, plan, pipe, writer)
         try:
             copy = _copier(writer, plan, store, copy_notes) if with_inputs else None
-            feeder = _Feeder(plan, cfg, pipe, tap=sink.gaps.chunk)
+            feeder = _Feeder(plan, cfg, pipe, tap=sink.gaps.chunk, per_message=per_message)
             if progress is not None:
                 progress.start(sum(plan.counts.values()) if with_inputs else plan.read_count)
             for recs in feeder.run(copy, progress):
@@ -910,6 +1230,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``ballistic-convert``; returns the exit status."""
     args = _parser().parse_args(argv)
     _quiet_warnings()
+    # The modules and their data stay for the whole run: keep them out of the cyclic GC's full passes
+    # (a conversion allocates millions of small objects; each full pass would walk all of them again).
+    gc.collect()
+    gc.freeze()
     out = Path(args.output)
     bags = [Path(b) for b in args.bags]
     if args.jobs < 1:

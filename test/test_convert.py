@@ -738,3 +738,102 @@ def test_pointcloud_layout() -> None:
 def test_help_exits_zero() -> None:
     rc, out, _ = _run('--help')
     assert rc == 0 and 'ballistic-convert' in out
+
+
+# ------------------------------------------------------------------ sliced feeding == message by message
+def _outputs(out: Path) -> dict[str, Any]:
+    """Every output of a conversion: the CSV files' bytes and the derived bag's messages per topic."""
+    files = {name: (out / name).read_bytes() for name in ('steps.csv', 'events.csv', 'com.csv', 'quality.csv')}
+    return {**files, 'derived': _bag_messages(out / 'derived'), 'topics': bagio.bag_topics(out / 'derived')}
+
+
+def _awkward_bag(path: Path, storage: str, load_latency_ns: int = 0) -> Path:
+    """Markers with occlusions (NaN and zeros), dropped frames, a frame of another width, a load topic
+    silent for 1 s, truncated load messages, reference events, and a bag loop (header stamps jump back
+    while log times go on). load_latency_ns: the loads' log time minus stamp (the markers': 0)."""
+    g = _gait(seed=7, n_steps=8)
+    markers = g.markers.copy()
+    n = len(markers)
+    ankle = g.marker_names.index('L_ANK')
+    markers[n // 2:n // 2 + 40, ankle] = 0.0
+    markers[n // 3:n // 3 + 6, 3] = np.nan
+    stamps = g.load_stamps_ns
+    silent = (stamps > stamps[len(stamps) // 3]) & (stamps < stamps[len(stamps) // 3] + NS_PER_S)
+    items: list[tuple[int, int, str, Any]] = [(s, 0, '/mocap/markers', x) for k, (s, x) in
+                                              enumerate(zip(g.marker_stamps_ns.tolist(), markers))
+                                              if k not in (200, 201, 202, 450)]
+    items.append((int(g.marker_stamps_ns[300]) + 1, 0, '/mocap/markers', markers[300][:12]))  # other width
+    items += [(int(s), 1, t, float(g.loads[t][j])) for j, s in enumerate(stamps) for t in g.loads
+              if not (t == '/insole/right/toe' and silent[j])]
+    items += [(e.stamp_ns, 2, '/reference/gait_events', e) for e in g.events]
+    items.sort(key=lambda a: (a[0], a[1]))
+    loop = items[: len(items) // 3]               # the first third again, later in log time
+    end = items[-1][0]
+    messages: list[tuple[int, int, str, bytes]] = []
+    for rep, part in enumerate((items, loop)):
+        shift = 0 if rep == 0 else end - loop[0][0] + NS_PER_S
+        for k, (s, kind, t, v) in enumerate(part):
+            log = s + shift
+            if kind == 0:
+                raw = bagio.encode_pointcloud_xyz(s, v)
+            elif kind == 1:
+                log += load_latency_ns
+                raw = bagio.encode_wrench_fz(s, v)
+                raw = raw[:20] if k % 1499 == 7 else raw
+            else:
+                raw = wire.encode_event(v, 'synthetic')
+            messages.append((log, len(messages), t, raw))
+    messages.sort()
+    with bagio.open_writer(path, storage) as w:
+        w.add_topic('/mocap/markers', wire.POINTCLOUD2)
+        for t in g.loads:
+            w.add_topic(t, wire.WRENCH_STAMPED)
+        w.add_topic('/reference/gait_events', wire.DIAGNOSTIC_ARRAY)
+        for log, _, t, raw in messages:
+            w.write(t, log, raw)
+    _params_file(g, convert.params_beside(path))
+    return path
+
+
+@pytest.mark.parametrize('storage,source,latency_ms', [('mcap', 'load', 0), ('sqlite3', 'kinematic', 0),
+                                                        ('mcap', 'reference', 0), ('mcap', 'auto', 0),
+                                                        ('mcap', 'load', 30), ('sqlite3', 'load', 80)])
+def test_sliced_conversion_equals_message_by_message(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                     storage: str, source: str, latency_ms: int) -> None:
+    """The converter feeds the pipeline in slices of <= 0.1 s (one batch call per stream, or message by
+    message where that could make a difference); the outputs are exactly those of feeding it message by
+    message (convert_bag(per_message=True)): CSVs byte for byte, derived bag message for message."""
+    bag = _awkward_bag(tmp_path / 'awkward', storage, latency_ms * 1_000_000)
+    cfg = load_config([convert.params_beside(bag)], overrides={'events.source': source})
+    counts = [0, 0]
+    regular_slices = convert._Feeder._regular_slices
+
+    def counted(self: Any, *args: Any) -> Any:
+        regular = regular_slices(self, *args)
+        counts[0] += int(regular.sum())
+        counts[1] += len(regular)
+        return regular
+
+    monkeypatch.setattr(convert._Feeder, '_regular_slices', counted)
+    sliced = convert.convert_bag(bag, tmp_path / 'sliced', cfg, storage)
+    # both ways of feeding a slice are exercised (a latency of 80 ms leaves no timing margin: only the
+    # last slices, with loads but no frames, go stream by stream)
+    if latency_ms < 50:
+        assert 0 < counts[0] < counts[1], counts
+    else:
+        assert counts[0] <= counts[1] // 10, counts
+    reference = convert.convert_bag(bag, tmp_path / 'per_message', cfg, storage, per_message=True)
+    got, want = _outputs(tmp_path / 'sliced'), _outputs(tmp_path / 'per_message')
+    assert got.keys() == want.keys()
+    for key in want:
+        assert got[key] == want[key], key
+    assert [s.values() for s in sliced.steps] == [s.values() for s in reference.steps]
+    assert sliced.quality_issues == reference.quality_issues
+    # the bag is awkward enough: steps, bridged and invalid COM, the bag loop, the odd frame and the
+    # truncated messages all show
+    com = _rows(tmp_path / 'sliced' / 'com.csv')[1:]
+    quality = ' | '.join(r[3] for r in _rows(tmp_path / 'sliced' / 'quality.csv')[1:])
+    assert len(sliced.steps) >= 4
+    assert any(r[-2] == 'true' for r in com) and any('com_invalid' in r[-1] for r in com)
+    assert 'went backwards' in quality and 'malformed message on /mocap/markers' in quality
+    assert 'malformed message on /insole/' in quality
