@@ -551,14 +551,15 @@ class LoadEventDetector:
                 s.consume(qh - s.qh)
             return
         while True:
-            stamp: int | None = None
+            next_stamp: int | None = None
             for s in sensors:
                 if s.qh < len(s.qt):
                     t = s.qt[s.qh]
-                    if t <= mark and (stamp is None or t < stamp):
-                        stamp = t
-            if stamp is None:
+                    if t <= mark and (next_stamp is None or t < next_stamp):
+                        next_stamp = t
+            if next_stamp is None:
                 return
+            stamp = next_stamp
             group: list[tuple[_Sensor, float]] = []
             for s in sensors:
                 if s.qh < len(s.qt) and s.qt[s.qh] == stamp:
@@ -619,6 +620,7 @@ class LoadEventDetector:
                 if load >= self.off_n:
                     return
                 track.candidate = ("toe_off", _crossing(prev, stamp, load, self.off_n))
+        assert track.candidate is not None  # set just above when it was None
         kind, crossing_ns = track.candidate
         if kind == "heel_contact":
             if load < self.off_n:
