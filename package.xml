@@ -23,6 +23,10 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <!-- launch/ballistic.launch.py (full installs; ballistic_up does the same where launch is missing) -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <!-- rosbags (bag I/O) and ezc3d (C3D import) have no rosdep keys: they come from PyPI,
        pinned in requirements.txt. -->
 

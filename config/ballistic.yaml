@@ -40,3 +40,6 @@
       gait_events: /ballistic/gait_events
       steps: /ballistic/steps
       warnings: /ballistic/warnings
+      # QoS of the sensor inputs (markers, loads, reference events); see README "QoS".
+      input_reliability: reliable   # reliable | best_effort (for drivers that only offer best effort)
+      input_depth: 0                # 0 = KEEP_ALL (a node that falls behind buffers, never drops); N = KEEP_LAST N

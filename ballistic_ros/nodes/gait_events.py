@@ -1,0 +1,77 @@
+"""``gait_events``: foot loads (and landmarks / reference events) -> heel contacts and toe-offs.
+
+Subscribes every configured load topic (``topics.load_left`` + ``topics.load_right``, default the four
+insole topics; ``geometry_msgs/msg/WrenchStamped``, ``wrench.force.z`` read from the CDR bytes by
+``wire.decode_wrench_fz``) and feeds the core gait-event stage (``make_event_stage(cfg)`` from
+core/pipeline.py, the one the offline Pipeline runs) with the *configured* topic name as the sensor name
+(so remapping a topic does not change the configuration). When the stage takes landmarks
+(``add_landmarks``: kinematic / auto sources and the load-kinematic cross-check) the node also subscribes
+``/ballistic/joints``; with ``events.source: reference`` it subscribes ``topics.reference_events`` and
+passes the annotated events to the stage (the Pipeline's ``add_reference_event``).
+
+Every event the stage releases is published on ``/ballistic/gait_events`` (``wire.encode_event``: a
+DiagnosticArray with one status 'ballistic_ros/gait_event', values time/foot/kind/source, header stamp =
+event time). Silent load sensors, repeated or backwards stamps are the stage's reports; a load topic silent
+for 0.5 s of wall time after having flowed is the node's stale-input warning (topics stopping together
+make one warning).
+"""
+from __future__ import annotations
+
+import sys
+from typing import Any, Callable
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseArray, WrenchStamped
+
+from ballistic_ros import wire
+from ballistic_ros.core.pipeline import make_event_stage
+from ballistic_ros.core.records import GaitEvent, QualityIssue
+from ballistic_ros.nodes.common import EVENT_QOS, STREAM_QOS, BallisticNode, run_node
+
+
+class GaitEventsNode(BallisticNode):
+    """Load topics (+ joints, + reference events) -> gait-event stage -> /ballistic/gait_events."""
+
+    NODE_NAME = 'gait_events'
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.events_stage = self.stage(lambda: make_event_stage(self.cfg))
+        self.events_pub = self.advertise(DiagnosticArray, self.topics['gait_events'], EVENT_QOS)
+        self.load_topics = [*self.cfg.foot_sensors['left'], *self.cfg.foot_sensors['right']]
+        for topic in self.load_topics:
+            self.subscribe(WrenchStamped, topic, self._load_callback(topic), self.input_qos, watch=True)
+        self.subscribe(PoseArray, self.topics['joints'], self.on_joints, STREAM_QOS)
+        if self.cfg.events.source == 'reference':
+            self.subscribe(DiagnosticArray, self.topics['reference_events'], self.on_reference, self.input_qos)
+
+    def _load_callback(self, topic: str) -> Callable[[bytes], None]:
+        add_load = self.events_stage.add_load
+
+        def on_load(raw: bytes) -> None:
+            stamp, _frame_id, fz = wire.decode_wrench_fz(raw)
+            self.seen(stamp, topic)
+            self._emit(*add_load(topic, stamp, fz))
+
+        return on_load
+
+    def on_joints(self, raw: bytes) -> None:
+        stamp, joints = wire.decode_joints(raw)
+        self._emit(*self.events_stage.add_landmarks(stamp, joints))
+
+    def on_reference(self, raw: bytes) -> None:
+        self._emit(*self.events_stage.add_reference(wire.decode_event(raw)))
+
+    def _emit(self, events: list[GaitEvent], issues: list[QualityIssue]) -> None:
+        if issues:
+            self.publish_issues(issues)
+        for e in events:
+            self.events_pub.publish(wire.encode_event(e, self.subject_id))
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(GaitEventsNode, argv, exit_process=True)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
