@@ -30,8 +30,10 @@ Determinism. Each detector depends only on its own stream. Their events are merg
 watermark: an event is released once every live source that may still output an earlier one has
 passed it (load: newest stamp of each live load topic minus the load detector's confirmation delay
 max(min_contact_s, min_swing_s); kinematic: the detector's watermark). A source is live once it has
-spoken and while it lags the newest input stamp (any stream) by <= ``events.silence_s`` (the load
-detector's own silence rule); silent sources do not hold the others back. Hence the output is the same
+spoken and while it lags the newest input stamp by <= ``events.silence_s`` (the load detector's own
+silence rule); silent sources do not hold the others back. The newest input stamp counts only the
+streams that can reach the output (``load``: the load topics; ``kinematic``: the landmarks; ``auto``:
+both), so in ``load`` mode the landmarks, fed only for the cross-check, may run any distance ahead. Hence the output is the same
 for any interleaving in which no stream runs more than silence_s ahead of another (live, and offline
 in stamp order). An event that arrives behind the released watermark (a source resuming after a
 silence with older data) is dropped with a WARN, never output out of order. ``flush()`` confirms
@@ -132,6 +134,12 @@ class GaitEventStage:
         self.kinematic = kinematic or KinematicEventDetector(progression_axis=cfg.progression_axis)
         self.tolerance_ns = _ns(ev.kinematic_max_disagreement_s)
         self.silence_ns = _ns(ev.silence_s)
+        # Which streams move the stage's clock (the newest input stamp that liveness is judged against):
+        # only those that can reach the output. With source 'load' the landmarks serve the cross-check
+        # only, so landmarks running ahead of lagging load topics (a node behind on 4 x 500 Hz loads
+        # during a fast replay) must not make the loads look silent; likewise loads in 'kinematic' mode.
+        self._loads_clock = ev.source != "kinematic"
+        self._landmarks_clock = ev.source != "load"
         self.load_delay_ns = _ns(max(ev.min_contact_s, ev.min_swing_s)) + 1
         self.pair_ns = _ns(PAIR_WINDOW_S)
         self.topic_foot = {t: f for f, ts in self.foot_topics.items() for t in ts}
@@ -204,7 +212,8 @@ class GaitEventStage:
         events, more = self.kinematic.add(stamp_ns, joints)
         issues += more
         self._landmark_last = int(stamp_ns)
-        self._bump(int(stamp_ns))
+        if self._landmarks_clock:
+            self._bump(int(stamp_ns))
         for e in events:
             self._to_check.append(e)
             self._hold(e, 1, issues)
@@ -238,7 +247,7 @@ class GaitEventStage:
             if last is None or stamp > last:
                 self._topic_last[topic] = stamp
             self._coverage[self.topic_foot[topic]].add(stamp)
-        if self._newest is None or stamp > self._newest:
+        if self._loads_clock and (self._newest is None or stamp > self._newest):
             self._newest = stamp
         for e in new:
             self._load_events.append(e)
@@ -320,7 +329,7 @@ class GaitEventStage:
                 self._topic_last[topic] = finite[-1]
             self._coverage[self.topic_foot[topic]].add_sorted(finite)
         newest = max(part)
-        if self._newest is None or newest > self._newest:
+        if self._loads_clock and (self._newest is None or newest > self._newest):
             self._newest = newest
         self._prune()
 
