@@ -163,11 +163,20 @@ def assert_alive(procs: Procs, names: tuple[str, ...]) -> None:
 # -- separate processes, monitor, sim time, rate ------------------------------------------------------------
 @pytest.mark.parametrize('name', ['demo', 'seed1-sqlite3-100hz', 'seed2-mcap-250hz'])
 def test_separate_processes_match_offline_and_truth(name: str, get_bag: Callable[[str], Bag], procs: Procs,
-                                                    listener: Listener) -> None:
+                                                    listener: Listener, tmp_path: Path,
+                                                    find_executable: Callable[[str], Path],
+                                                    ros_env: dict[str, str]) -> None:
     bag = get_bag(name)
     start_pipeline(procs, listener, bag)
     live = finish(procs, listener, play(procs, bag), len(bag.offline), bag=bag)
     assert_same_steps(live, bag.offline, procs)
+    # parity with the offline converter's own output: steps.csv equals the live steps row by row
+    out = tmp_path / 'converted'
+    run = subprocess.run([str(find_executable('ballistic-convert')), str(bag.path), '-o', str(out), '--params',
+                          str(bag.params), '--quiet'], capture_output=True, text=True, env=ros_env, timeout=300)
+    assert run.returncode == 0, run.stderr
+    with open(out / 'steps.csv', newline='') as f:
+        assert_same_steps(live, list(csv.DictReader(f)), procs)
     assert_truth(live, bag.truth)
     # a failing step is also on /ballistic/warnings, the same status
     failing = [s for s in live if s['holds'] == 'false']
