@@ -307,3 +307,46 @@ def test_kinematic_events_vs_annotated_real_trials() -> None:
     print(f"all PiG trials: {len(pooled)} events, median |error| {med * 1000:.1f} ms, "
           f"max {np.max(np.abs(pooled)) * 1000:.0f} ms")
     assert med <= 0.020
+
+
+def _detector_state(det: KinematicEventDetector) -> tuple[Any, ...]:
+    return (det.watermark_ns, det._last_ns, det._start_ns, det._next, det._base, det._axis,
+            list(det._pelvis), sorted(det._held), sorted(det._open),
+            [(f.stamp, f.signal, f.heels, f.speed) for f in det._frames])
+
+
+def test_bulk_prepared_rows_equal_frame_by_frame() -> None:
+    """add_prepared on rows prepared for the whole stream == add frame by frame (events, issues, state,
+    NaN-exact), through gaps, NaN landmarks, a repeated stamp and a stamp going backwards."""
+    stamps, joints = synthetic(duration=6.0)
+    joints = joints.copy()
+    joints[120:131, 3] = np.nan                 # a heel gap
+    joints[300:303, 0] = np.inf                 # a hip off to infinity: pelvis not finite
+    joints[400:402, 4] = np.nan                 # a toe
+    stamps = stamps.copy()
+    stamps[200] = stamps[199]                   # repeated stamp
+    stamps[450:] -= 2 * NS_PER_S                # backwards: the detector restarts
+    keep = np.ones(len(stamps), dtype=bool)
+    keep[250:260] = False                       # missing frames
+    stamps, joints = stamps[keep], joints[keep]
+    one, bulk = KinematicEventDetector(), KinematicEventDetector()
+    rows = KinematicEventDetector.prepare(joints).tolist()
+    n_events = n_issues = 0
+    for stamp, j, row in zip(stamps.tolist(), joints, rows):
+        want = one.add(stamp, j)
+        got = bulk.add_prepared(stamp, row)
+        assert got[0] == want[0]
+        assert [(q.stamp_ns, q.key, q.message) for q in got[1]] == [(q.stamp_ns, q.key, q.message) for q in want[1]]
+        assert repr(_detector_state(bulk)) == repr(_detector_state(one))   # repr: NaN == NaN
+        n_events += len(want[0])
+        n_issues += len(want[1])
+    assert n_events >= 15 and n_issues == 2
+
+
+def test_prepare_rows_do_not_depend_on_the_batch() -> None:
+    _, joints = synthetic(duration=2.0)
+    whole = KinematicEventDetector.prepare(joints)
+    one_by_one = np.concatenate([KinematicEventDetector.prepare(j[None]) for j in joints])
+    assert whole.tobytes() == one_by_one.tobytes()
+    with pytest.raises(Exception, match="JOINT_NAMES"):
+        KinematicEventDetector.prepare(joints[:, :9])

@@ -206,10 +206,15 @@ class GaitEventStage:
                 i = end
         return events, issues
 
-    def add_landmarks(self, stamp_ns: int, joints: np.ndarray) -> tuple[list[GaitEvent], list[QualityIssue]]:
-        """One landmark frame (capture stamp ns, joints (10, 3) in records.JOINT_NAMES order)."""
+    def add_landmarks(self, stamp_ns: int, joints: np.ndarray,
+                      prepared: list[float] | None = None) -> tuple[list[GaitEvent], list[QualityIssue]]:
+        """One landmark frame (capture stamp ns, joints (10, 3) in records.JOINT_NAMES order); ``prepared``:
+        the frame's row of ``KinematicEventDetector.prepare`` when the caller made it in bulk."""
         issues = self._check_backwards(self._landmark_last, int(stamp_ns), "landmarks")
-        events, more = self.kinematic.add(stamp_ns, joints)
+        if prepared is None:
+            events, more = self.kinematic.add(stamp_ns, joints)
+        else:
+            events, more = self.kinematic.add_prepared(stamp_ns, prepared)
         issues += more
         self._landmark_last = int(stamp_ns)
         if self._landmarks_clock:

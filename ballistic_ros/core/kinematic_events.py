@@ -65,16 +65,27 @@ def _ns(seconds: float) -> int:
     return int(round(seconds * NS_PER_S))
 
 
+#: Columns of a prepared landmark row (:meth:`KinematicEventDetector.prepare`): pelvis (3), each channel's
+#: landmark minus the pelvis (4 x 3, _CHANNELS order), the heel->toe vectors in the floor plane (2 x 2:
+#: left, right), the heels (2 x 3), then 1.0/0.0 flags: pelvis finite, left foot vector finite, right.
+_PELVIS, _REL, _FEET, _HEELS, _FLAGS = 0, 3, 15, 19, 25
+ROW_WIDTH = 28
+
+
 @dataclass
 class _Frame:
     stamp: int
-    signal: np.ndarray   # (4,) (landmark - pelvis) . e per channel, NaN when unknown
-    heels: np.ndarray    # (2, 3) heel_l, heel_r positions (lab, m)
-    speed: float         # walking speed (pelvis, m/s) at this frame, NaN when unknown
+    signal: list[float]                  # (4,) (landmark - pelvis) . e per channel, NaN when unknown
+    heels: list[float]                   # (6,) heel_l, heel_r positions (lab, m)
+    speed: float                         # walking speed (pelvis, m/s) at this frame, NaN when unknown
 
 
 class KinematicEventDetector:
-    """Streaming Zeni et al. (2008) gait-event detector on landmark frames (see module docstring)."""
+    """Streaming Zeni et al. (2008) gait-event detector on landmark frames (see module docstring).
+
+    Per frame it needs only a few floats of each landmark frame (:meth:`prepare`, vectorised over any
+    number of frames, stateless); :meth:`add` prepares one frame, :meth:`add_prepared` takes a row that
+    was prepared in bulk. Both run the same per-frame code, so bulk and frame-by-frame agree exactly."""
 
     node = NODE
 
@@ -92,7 +103,7 @@ class KinematicEventDetector:
         for key, value in (("min_excursion_m", min_excursion_m), ("min_walking_speed", min_walking_speed)):
             if not (math.isfinite(value) and value >= 0):
                 raise ConfigError(f"kinematic events: {key} must be a finite number >= 0, got {value}")
-        self.fixed_axis = (np.array(_AXES[progression_axis] + (0.0,)) if progression_axis else None)
+        self.fixed_axis = (_AXES[progression_axis] if progression_axis else None)
         self.window_ns = _ns(window_s)
         self.min_excursion_m = float(min_excursion_m)
         self.refine_heel_contact = bool(refine_heel_contact)
@@ -113,8 +124,8 @@ class KinematicEventDetector:
         self._next = 0                 # absolute index of the next candidate to evaluate
         self._start_ns: int | None = None
         self._last_ns: int | None = None
-        self._pelvis: deque[tuple[int, np.ndarray]] = deque()
-        self._axis: np.ndarray | None = None
+        self._pelvis: deque[tuple[int, float, float]] = deque()   # (stamp, x, y) of finite pelvis
+        self._axis: tuple[float, float] | None = None
         self._held: list[tuple[int, int, GaitEvent]] = []  # heap (stamp, seq, event)
         self._seq = 0
         self._open: set[str] = set()
@@ -122,35 +133,59 @@ class KinematicEventDetector:
         self.watermark_ns: int | None = None
 
     # ------------------------------------------------------------------ input
+    @staticmethod
+    def prepare(joints: np.ndarray) -> np.ndarray:
+        """Landmark frames (T, 10, 3) in JOINT_NAMES order (m) -> rows (T, ROW_WIDTH) for
+        :meth:`add_prepared` (elementwise arithmetic only: a frame's row does not depend on the batch)."""
+        j = np.asarray(joints, dtype=float)
+        if j.ndim != 3 or j.shape[1:] != (len(JOINT_NAMES), 3):
+            raise InputError(f"landmark frames must be (T, {len(JOINT_NAMES)}, 3) in JOINT_NAMES order, "
+                             f"got shape {j.shape}")
+        rows = np.empty((len(j), ROW_WIDTH))
+        pelvis = 0.5 * (j[:, _HIP_L] + j[:, _HIP_R])
+        rows[:, _PELVIS:_REL] = pelvis
+        rows[:, _REL:_FEET] = (j[:, [idx for *_, idx in _CHANNELS]] - pelvis[:, None, :]).reshape(-1, 12)
+        feet = np.stack([j[:, _TOE_L, :2] - j[:, _HEEL_L, :2], j[:, _TOE_R, :2] - j[:, _HEEL_R, :2]], axis=1)
+        rows[:, _FEET:_HEELS] = feet.reshape(-1, 4)
+        rows[:, _HEELS:_FLAGS] = j[:, [_HEEL_L, _HEEL_R]].reshape(-1, 6)
+        rows[:, _FLAGS] = np.isfinite(pelvis).all(axis=1)
+        rows[:, _FLAGS + 1:] = np.isfinite(feet).all(axis=2)
+        return rows
+
     def add(self, stamp_ns: int, joints: np.ndarray) -> tuple[list[GaitEvent], list[QualityIssue]]:
         """One landmark frame (capture stamp ns, joints (10, 3) in JOINT_NAMES order, m)."""
         j = np.asarray(joints, dtype=float)
         if j.shape != (len(JOINT_NAMES), 3):
             raise InputError(f"landmark frame must be ({len(JOINT_NAMES)}, 3) in JOINT_NAMES order, "
                              f"got shape {j.shape}")
+        return self.add_prepared(stamp_ns, self.prepare(j[None])[0].tolist())
+
+    def add_prepared(self, stamp_ns: int, row: list[float]) -> tuple[list[GaitEvent], list[QualityIssue]]:
+        """One landmark frame as a row of :meth:`prepare` (a list of ROW_WIDTH floats)."""
         stamp = int(stamp_ns)
         issues: list[QualityIssue] = []
-        if self._last_ns is not None and stamp < self._last_ns:
-            previous = self._last_ns
-            self.reset()
-            issues.append(QualityIssue(stamp, NODE, "WARN",
-                                       f"landmark stamps went backwards from {previous / NS_PER_S:.3f} s to "
-                                       f"{stamp / NS_PER_S:.3f} s: kinematic event detection restarted",
-                                       "kinematic:backwards"))
-        elif self._last_ns is not None and stamp == self._last_ns:
-            if "kinematic:duplicate" not in self._open:
-                self._open.add("kinematic:duplicate")
+        last = self._last_ns
+        if last is not None and stamp <= last:
+            if stamp < last:
+                self.reset()
                 issues.append(QualityIssue(stamp, NODE, "WARN",
-                                           f"repeated landmark stamp {stamp / NS_PER_S:.3f} s: frame dropped",
-                                           "kinematic:duplicate"))
-            return [], issues
-        self._open.discard("kinematic:duplicate")
+                                           f"landmark stamps went backwards from {last / NS_PER_S:.3f} s to "
+                                           f"{stamp / NS_PER_S:.3f} s: kinematic event detection restarted",
+                                           "kinematic:backwards"))
+            else:
+                if "kinematic:duplicate" not in self._open:
+                    self._open.add("kinematic:duplicate")
+                    issues.append(QualityIssue(stamp, NODE, "WARN",
+                                               f"repeated landmark stamp {stamp / NS_PER_S:.3f} s: frame dropped",
+                                               "kinematic:duplicate"))
+                return [], issues
+        if self._open:
+            self._open.discard("kinematic:duplicate")
         self._last_ns = stamp
         if self._start_ns is None:
             self._start_ns = stamp
-        self._frames.append(self._make_frame(stamp, j))
-        events = self._advance(stamp)
-        return events, issues
+        self._frames.append(self._make_frame(stamp, row))
+        return self._advance(stamp), issues
 
     def flush(self) -> tuple[list[GaitEvent], list[QualityIssue]]:
         """End of stream: nothing more is confirmed (held events dropped); the detector resets."""
@@ -158,45 +193,52 @@ class KinematicEventDetector:
         return [], []
 
     # ------------------------------------------------------------------ per frame
-    def _direction(self, stamp: int, pelvis: np.ndarray, joints: np.ndarray) -> tuple[np.ndarray | None, float]:
-        """(progression unit vector or None, walking speed m/s or NaN) at this frame."""
+    def _direction(self, stamp: int, row: list[float]) -> tuple[tuple[float, float] | None, float]:
+        """(progression unit vector in the floor plane or None, walking speed m/s or NaN) at this frame."""
         speed = math.nan
-        if np.all(np.isfinite(pelvis)):
-            self._pelvis.append((stamp, pelvis))
-        while self._pelvis and stamp - self._pelvis[0][0] > self.speed_window_ns:
-            self._pelvis.popleft()
-        moving: np.ndarray | None = None
-        if len(self._pelvis) >= 2:
-            t0, p0 = self._pelvis[0]
-            t1, p1 = self._pelvis[-1]
-            if t1 - t0 >= self.speed_window_ns // 3:
-                v = (p1[:2] - p0[:2]) / ((t1 - t0) / NS_PER_S)
-                speed = float(np.hypot(v[0], v[1]))
+        pelvis = self._pelvis
+        if row[_FLAGS]:
+            pelvis.append((stamp, row[_PELVIS], row[_PELVIS + 1]))
+        window = self.speed_window_ns
+        while pelvis and stamp - pelvis[0][0] > window:
+            pelvis.popleft()
+        moving: tuple[float, float] | None = None
+        if len(pelvis) >= 2:
+            t0, x0, y0 = pelvis[0]
+            t1, x1, y1 = pelvis[-1]
+            if t1 - t0 >= window // 3:
+                dt = (t1 - t0) / NS_PER_S
+                vx, vy = (x1 - x0) / dt, (y1 - y0) / dt
+                speed = math.hypot(vx, vy)
                 if speed >= max(self.min_walking_speed, 1e-6):
-                    moving = np.array([v[0] / speed, v[1] / speed, 0.0])
+                    moving = (vx / speed, vy / speed)
         if self.fixed_axis is not None:
             return self.fixed_axis, speed
         if moving is not None:
             self._axis = moving
         else:
-            feet = [joints[t, :2] - joints[h, :2] for h, t in ((_HEEL_L, _TOE_L), (_HEEL_R, _TOE_R))]
-            feet = [f for f in feet if np.all(np.isfinite(f))]
-            if feet:
-                f = np.mean(feet, axis=0)
-                n = float(np.hypot(f[0], f[1]))
+            left, right = row[_FLAGS + 1], row[_FLAGS + 2]
+            if left or right:
+                if left and right:
+                    fx = 0.5 * (row[_FEET] + row[_FEET + 2])
+                    fy = 0.5 * (row[_FEET + 1] + row[_FEET + 3])
+                else:
+                    k = _FEET if left else _FEET + 2
+                    fx, fy = row[k], row[k + 1]
+                n = math.hypot(fx, fy)
                 if n > 0.05:
-                    self._axis = np.array([f[0] / n, f[1] / n, 0.0])
+                    self._axis = (fx / n, fy / n)
         return self._axis, speed
 
-    def _make_frame(self, stamp: int, joints: np.ndarray) -> _Frame:
-        pelvis = 0.5 * (joints[_HIP_L] + joints[_HIP_R])
-        axis, speed = self._direction(stamp, pelvis, joints)
-        signal = np.full(4, np.nan)
-        if axis is not None and np.all(np.isfinite(pelvis)):
-            for i, (_, _, _, idx) in enumerate(_CHANNELS):
-                signal[i] = float((joints[idx] - pelvis) @ axis)
-        heels = np.stack([joints[_HEEL_L], joints[_HEEL_R]])
-        return _Frame(stamp, signal, heels, speed)
+    def _make_frame(self, stamp: int, row: list[float]) -> _Frame:
+        axis, speed = self._direction(stamp, row)
+        if axis is not None and row[_FLAGS]:
+            ex, ey = axis
+            # the axis is horizontal: its z component is 0 (NaN/inf landmarks still give NaN)
+            signal = [row[k] * ex + row[k + 1] * ey + row[k + 2] * 0.0 for k in range(_REL, _FEET, 3)]
+        else:
+            signal = [math.nan] * 4
+        return _Frame(stamp, signal, row[_HEELS:_FLAGS], speed)
 
     # ------------------------------------------------------------------ candidates
     def _frame(self, index: int) -> _Frame:
@@ -224,22 +266,31 @@ class KinematicEventDetector:
         assert self._start_ns is not None
         fc = self._frame(c)
         t_c = fc.stamp
-        if t_c - self.window_ns < self._start_ns:
+        w = self.window_ns
+        if t_c - w < self._start_ns:
             return  # window cut by the start of the stream
+        end = self._base + len(self._frames)
+        if c - 1 < self._base or c + 1 >= end:
+            return
+        before, after = self._frame(c - 1), self._frame(c + 1)
+        if before.stamp < t_c - w or after.stamp > t_c + w:
+            return  # no neighbour inside the window
+        # Quick rejection (exact): an extremum is above both neighbours and on the right side of the pelvis.
+        sig, sb, sa = fc.signal, before.signal, after.signal
+        if not any((yc > yb and yc >= ya and yc > 0.0) if sign > 0 else (yc < yb and yc <= ya and yc < 0.0)
+                   for (_, _, sign, _), yc, yb, ya in zip(_CHANNELS, sig, sb, sa)):
+            return
         lo = c
-        while lo - 1 >= self._base and self._frame(lo - 1).stamp >= t_c - self.window_ns:
+        while lo - 1 >= self._base and self._frame(lo - 1).stamp >= t_c - w:
             lo -= 1
         hi = c
-        end = self._base + len(self._frames)
-        while hi + 1 < end and self._frame(hi + 1).stamp <= t_c + self.window_ns:
+        while hi + 1 < end and self._frame(hi + 1).stamp <= t_c + w:
             hi += 1
-        if c - lo < 1 or hi - c < 1:
-            return
         frames = [self._frame(i) for i in range(lo, hi + 1)]
         stamps = np.array([f.stamp for f in frames], dtype=np.int64)
-        if np.any(np.diff(stamps) > self.window_ns // 2):
+        if np.any(np.diff(stamps) > w // 2):
             return  # frames missing inside the window
-        values = np.stack([f.signal for f in frames])  # (n, 4)
+        values = np.array([f.signal for f in frames])  # (n, 4)
         k = c - lo
         for ch, (foot, kind, sign, _) in enumerate(_CHANNELS):
             y = sign * values[:, ch]
@@ -252,7 +303,7 @@ class KinematicEventDetector:
                 continue  # too small a swing, or heel not ahead / toe not behind the pelvis
             t = self._parabolic(stamps[k - 1:k + 2], y[k - 1:k + 2])
             if kind == "heel_contact" and self.refine_heel_contact:
-                t = self._refine_contact(frames, k, 0 if foot == "left" else 1, t)
+                t = self._refine_contact(frames, k, 0 if foot == "left" else 3, t)
             event = GaitEvent(int(round(t)), foot, kind, "kinematic")
             heapq.heappush(self._held, (event.stamp_ns, self._seq, event))
             self._seq += 1
@@ -271,7 +322,8 @@ class KinematicEventDetector:
         return t1 + delta * step
 
     def _refine_contact(self, frames: list[_Frame], k: int, side: int, t_zeni: float) -> float:
-        """First heel-speed crossing below fraction x walking speed after the Zeni maximum."""
+        """First heel-speed crossing below fraction x walking speed after the Zeni maximum
+        (side: offset of the heel in _Frame.heels, 0 left, 3 right)."""
         walking = frames[k].speed
         if not (math.isfinite(walking) and walking >= max(self.min_walking_speed, 1e-6)):
             return t_zeni
@@ -280,7 +332,8 @@ class KinematicEventDetector:
         for i in range(k, len(frames) - 1):
             a, b = frames[i - 1], frames[i + 1]
             dt = (b.stamp - a.stamp) / NS_PER_S
-            speed = float(np.linalg.norm(b.heels[side] - a.heels[side]) / dt)
+            ha, hb = a.heels, b.heels
+            speed = math.hypot(hb[side] - ha[side], hb[side + 1] - ha[side + 1], hb[side + 2] - ha[side + 2]) / dt
             if not math.isfinite(speed):
                 return t_zeni
             if speed <= threshold:
@@ -298,7 +351,8 @@ def detect_kinematic_batch(stamps_ns: np.ndarray, joints: np.ndarray, **kwargs: 
     """Drive a KinematicEventDetector (same keywords) over (T,) stamps and (T, 10, 3) joints."""
     det = KinematicEventDetector(**kwargs)  # type: ignore[arg-type]
     out: list[GaitEvent] = []
-    for stamp, j in zip(np.asarray(stamps_ns, dtype=np.int64), np.asarray(joints, dtype=float)):
-        events, _ = det.add(int(stamp), j)
+    rows = det.prepare(np.asarray(joints, dtype=float)).tolist()
+    for stamp, row in zip(np.asarray(stamps_ns, dtype=np.int64).tolist(), rows):
+        events, _ = det.add_prepared(stamp, row)
         out.extend(events)
     return out

@@ -44,6 +44,7 @@ class MarkerChunk:
     frames: list[SegmentFrame]
     issues: list[list[QualityIssue]]                              # SegmentModel issues per frame
     com: list[tuple[list[ComSample], list[QualityIssue]]]         # ComEstimator output per frame
+    landmarks: list[list[float]]                                  # KinematicEventDetector.prepare rows
     done: int = 0                                                 # frames fed so far
 
     def __len__(self) -> int:
@@ -92,7 +93,8 @@ class Pipeline:
         batch = self.segments.batch(stamps_ns, xyz)
         stamps = [f.stamp_ns for f in batch.frames]
         com = self.com.add_channels(stamps, self.com.channels_many(batch.seg_com, batch.joints))
-        return MarkerChunk(batch.frames, batch.issues, com)
+        landmarks = self.events.kinematic.prepare(batch.joints).tolist()
+        return MarkerChunk(batch.frames, batch.issues, com, landmarks)
 
     def feed_markers(self, chunk: MarkerChunk, stop: int | None = None) -> list[Record]:
         """Second half of :meth:`add_marker_frames`: frames ``chunk.done .. stop`` (default: all the
@@ -100,13 +102,14 @@ class Pipeline:
         end = len(chunk.frames) if stop is None else min(stop, len(chunk.frames))
         out: list[Record] = []
         add_landmarks = self.events.add_landmarks
+        landmarks = chunk.landmarks
         for t in range(chunk.done, end):
             frame = chunk.frames[t]
             out.append(frame)
             issues = chunk.issues[t]
             if issues:
                 out += issues
-            events, issues = add_landmarks(frame.stamp_ns, frame.joints)
+            events, issues = add_landmarks(frame.stamp_ns, frame.joints, landmarks[t])
             if issues:
                 out += issues
             if events:
