@@ -50,6 +50,7 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
+from ballistic_ros import mcap_fast
 from ballistic_ros.core.errors import BagError, InputError
 
 __all__ = [
@@ -326,6 +327,8 @@ class BagWriter:
 
     def __init__(self, writer: Writer, typestore: Typestore) -> None:
         self._writer = writer
+        # rosbags' write, or the byte-identical faster one for MCAP (see mcap_fast)
+        self._write = mcap_fast.message_writer(writer) or writer.write
         self.typestore = typestore
         self._conns: dict[str, Any] = {}
         self._types: dict[str, str] = {}
@@ -373,7 +376,7 @@ class BagWriter:
     def write(self, topic: str, stamp_ns: int, msg_or_raw: Any) -> None:
         """Write one message at log time ``stamp_ns``: CDR bytes as they are, or a rosbags message object."""
         if isinstance(msg_or_raw, (bytes, bytearray, memoryview)):
-            self._writer.write(self._conn(topic), int(stamp_ns), bytes(msg_or_raw))
+            self._write(self._conn(topic), int(stamp_ns), bytes(msg_or_raw))
         else:
             self.write_msg(topic, stamp_ns, msg_or_raw)
 
@@ -388,17 +391,17 @@ class BagWriter:
         except Exception as err:
             msg_ = f'cannot serialise {type(msg).__name__} for {topic} ({self._types[topic]}): {_one_line(err)}'
             raise BagError(msg_) from err
-        self._writer.write(conn, int(stamp_ns), raw)
+        self._write(conn, int(stamp_ns), raw)
 
     def write_pointcloud(self, topic: str, stamp_ns: int, xyz: Any, frame_id: str = 'mocap') -> None:
         """Write an (N, 3) point array as PointCloud2 stamped (header and log time) ``stamp_ns``."""
         conn = self._conn(topic, POINTCLOUD2)
-        self._writer.write(conn, int(stamp_ns), encode_pointcloud_xyz(stamp_ns, xyz, frame_id))
+        self._write(conn, int(stamp_ns), encode_pointcloud_xyz(stamp_ns, xyz, frame_id))
 
     def write_wrench(self, topic: str, stamp_ns: int, fz: float, frame_id: str = '') -> None:
         """Write a WrenchStamped carrying the vertical load ``fz`` (N) in ``wrench.force.z``."""
         conn = self._conn(topic, WRENCH_STAMPED)
-        self._writer.write(conn, int(stamp_ns), encode_wrench_fz(stamp_ns, fz, frame_id))
+        self._write(conn, int(stamp_ns), encode_wrench_fz(stamp_ns, fz, frame_id))
 
 
 @contextmanager
@@ -558,7 +561,10 @@ def iter_raw(
         if not conns:
             return
         try:
-            for conn, stamp, raw in reader.messages(connections=conns, start=start_ns, stop=stop_ns):
+            fast = mcap_fast.messages(reader, conns, start_ns, stop_ns)
+            source = fast if fast is not None else reader.messages(connections=conns, start=start_ns,
+                                                                   stop=stop_ns)
+            for conn, stamp, raw in source:
                 yield conn.topic, conn.msgtype, int(stamp), bytes(raw)
         except Exception as err:
             raise BagError(f'{path}: corrupt bag: {_one_line(err)}') from err
