@@ -33,6 +33,7 @@ import shutil
 import struct
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
+from itertools import islice
 from pathlib import Path
 from typing import Any
 
@@ -66,6 +67,7 @@ __all__ = [
     'encode_pointcloud_xyz',
     'encode_wrench_fz',
     'iter_raw',
+    'iter_raw_batches',
     'bag_time_range',
     'make_qos',
     'open_writer',
@@ -537,6 +539,18 @@ def _same_defs(store: Typestore, typs: dict[str, Any]) -> bool:
     return True
 
 
+def _connections(reader: Reader, path: str | Path, topics: Iterable[str] | None) -> list[Any]:
+    """The reader's connections on ``topics`` (all when None); BagError naming topics not in the bag."""
+    conns = list(reader.connections)
+    if topics is not None:
+        wanted = set(topics)
+        missing = wanted - {c.topic for c in conns}
+        if missing:
+            raise BagError(f'{path}: topic(s) not in bag: {", ".join(sorted(missing))}')
+        conns = [c for c in conns if c.topic in wanted]
+    return conns
+
+
 def iter_raw(
     path: str | Path,
     topics: Iterable[str] | None = None,
@@ -549,15 +563,7 @@ def iter_raw(
     are a BagError naming them. Reading errors part-way are BagErrors too.
     """
     with _open_reader(path) as reader:
-        conns = list(reader.connections)
-        if topics is not None:
-            wanted = set(topics)
-            missing = wanted - {c.topic for c in conns}
-            if missing:
-                raise BagError(f'{path}: topic(s) not in bag: {", ".join(sorted(missing))}')
-            conns = [c for c in conns if c.topic in wanted]
-            if not conns:
-                return
+        conns = _connections(reader, path, topics)
         if not conns:
             return
         try:
@@ -566,6 +572,29 @@ def iter_raw(
                                                                    stop=stop_ns)
             for conn, stamp, raw in source:
                 yield conn.topic, conn.msgtype, int(stamp), bytes(raw)
+        except Exception as err:
+            raise BagError(f'{path}: corrupt bag: {_one_line(err)}') from err
+
+
+def iter_raw_batches(
+    path: str | Path,
+    topics: Iterable[str] | None,
+    size: int,
+) -> Iterator[tuple[list[str], list[int], list[bytes]]]:
+    """:func:`iter_raw` in batches of ``size`` messages (the last one shorter) as three lists: topics,
+    log times (ns), raw CDR. For bulk consumers (the offline converter): no per-message tuple."""
+    with _open_reader(path) as reader:
+        conns = _connections(reader, path, topics)
+        if not conns:
+            return
+        try:
+            fast = mcap_fast.batches(reader, conns, size)
+            if fast is None:
+                source = reader.messages(connections=conns)
+                fast = iter(lambda: list(islice(source, size)), [])
+            for batch in fast:
+                yield ([c.topic for c, _, _ in batch], [int(t) for _, t, _ in batch],
+                       [r if type(r) is bytes else bytes(r) for _, _, r in batch])
         except Exception as err:
             raise BagError(f'{path}: corrupt bag: {_one_line(err)}') from err
 

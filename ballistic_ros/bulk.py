@@ -43,11 +43,19 @@ def _stamps(mat: np.ndarray) -> np.ndarray:
 
 
 def _groups(raws: Sequence[bytes]) -> dict[int, list[int]]:
-    """Message indices by length."""
-    out: dict[int, list[int]] = {}
-    for i, raw in enumerate(raws):
-        out.setdefault(len(raw), []).append(i)
-    return out
+    """Message indices by length (in order of first appearance; indices increasing)."""
+    n = len(raws)
+    if not n:
+        return {}
+    lengths = np.fromiter(map(len, raws), dtype=np.int64, count=n)
+    first = int(lengths[0])
+    if (lengths == first).all():   # the usual case: one layout per topic
+        return {first: list(range(n))}
+    values, where, inverse = np.unique(lengths, return_index=True, return_inverse=True)
+    order = np.argsort(inverse, kind='stable')
+    bounds = np.searchsorted(inverse[order], np.arange(len(values) + 1))
+    groups = {int(values[g]): order[bounds[g]:bounds[g + 1]].tolist() for g in range(len(values))}
+    return {int(lengths[i]): groups[int(lengths[i])] for i in sorted(where.tolist())}
 
 
 # ----------------------------------------------------------------------------------------------- wrench

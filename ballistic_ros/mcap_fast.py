@@ -38,7 +38,7 @@ except ImportError:  # pragma: no cover - another rosbags layout
     McapReader = McapWriter = None  # type: ignore[assignment,misc]
     decompress = None  # type: ignore[assignment]
 
-__all__ = ['McapError', 'message_writer', 'messages']
+__all__ = ['McapError', 'batches', 'message_writer', 'messages']
 
 _OP_MESSAGE = 0x05
 _RECORD = struct.Struct('<BQ')       # opcode, record length
@@ -65,6 +65,22 @@ def messages(reader: Reader, connections: Collection[Any], start: int | None = N
              stop: int | None = None) -> Iterator[Message] | None:
     """What ``reader.messages(connections, start, stop)`` yields (the reader's own connection objects),
     or None when this fast path does not apply."""
+    storages = _storages(reader, connections)
+    return None if storages is None else _messages(storages, list(connections), start, stop)
+
+
+def batches(reader: Reader, connections: Collection[Any], size: int, start: int | None = None,
+            stop: int | None = None) -> Iterator[list[Message]] | None:
+    """:func:`messages` in lists of ``size`` messages (the last one shorter), without a generator step per
+    message; None when the fast path does not apply."""
+    if size < 1:
+        raise ValueError(f'batch size must be >= 1, got {size}')
+    storages = _storages(reader, connections)
+    return None if storages is None else _batches(storages, list(connections), start, stop, size)
+
+
+def _storages(reader: Reader, connections: Collection[Any]) -> list[Any] | None:
+    """The reader's MCAP storages when the fast path applies to them, else None."""
     storage = getattr(reader, 'storage', None)
     storages = getattr(storage, 'storages', None)
     if McapReader is None or not storages or not connections:
@@ -74,7 +90,7 @@ def messages(reader: Reader, connections: Collection[Any], start: int | None = N
     for st in storages:
         if not isinstance(st, McapReader) or not getattr(st, 'chunks', None) or getattr(st, 'bio', None) is None:
             return None
-    return _messages(storages, list(connections), start, stop)
+    return list(storages)
 
 
 def _connmap(storage: Any, connections: list[Any]) -> dict[int, Any]:
@@ -89,16 +105,42 @@ def _connmap(storage: Any, connections: list[Any]) -> dict[int, Any]:
     return out
 
 
-def _messages(storages: list[Any], connections: list[Any], start: int | None,
-              stop: int | None) -> Iterator[Message]:
+def _runs(storages: list[Any], connections: list[Any], start: int | None,
+          stop: int | None) -> Iterator[list[Message]]:
     for storage in storages:   # rosbags reads a bag's files one after the other
         conns = _connmap(storage, connections)
         if conns:
-            yield from _storage_messages(storage, conns, start, stop)
+            yield from _storage_runs(storage, conns, start, stop)
 
 
-def _storage_messages(storage: Any, conns: dict[int, Any], start: int | None,
-                      stop: int | None) -> Iterator[Message]:
+def _messages(storages: list[Any], connections: list[Any], start: int | None,
+              stop: int | None) -> Iterator[Message]:
+    for run in _runs(storages, connections, start, stop):
+        yield from run
+
+
+def _batches(storages: list[Any], connections: list[Any], start: int | None, stop: int | None,
+             size: int) -> Iterator[list[Message]]:
+    buf: list[Message] = []
+    for run in _runs(storages, connections, start, stop):
+        i = 0
+        while i < len(run):
+            take = size - len(buf)
+            if not buf and len(run) - i >= size:
+                buf = run[i:i + size]
+            else:
+                buf += run[i:i + take]
+            i += take
+            if len(buf) == size:
+                yield buf
+                buf = []
+    if buf:
+        yield buf
+
+
+def _storage_runs(storage: Any, conns: dict[int, Any], start: int | None,
+                  stop: int | None) -> Iterator[list[Message]]:
+    """The storage's messages in rosbags' order, as consecutive runs (lists)."""
     chunks = sorted((c for c in storage.chunks
                      if (start is None or start < c.message_end_time + 1)
                      and (stop is None or c.message_start_time < stop)
@@ -129,13 +171,15 @@ def _storage_messages(storage: Any, conns: dict[int, Any], start: int | None,
             a = bisect_left(head, nxt, key=_time)
             b = bisect_left(middle, nxt, key=lambda x: x[0]) if a == len(head) else 0
             c = bisect_left(tail, nxt, key=_time) if b == len(middle) and a == len(head) else 0
-        yield from head[:a]
-        for _t, _off, m in middle[:b]:
-            yield m
-        yield from tail[:c]
+        if a:
+            yield head[:a] if a < len(head) else head
+        if b:
+            yield [m for _t, _off, m in middle[:b]]
+        if c:
+            yield tail[:c] if c < len(tail) else tail
         pending = [(m[1], off, m) for m in head[a:]] + middle[b:] + [(m[1], off, m) for m in tail[c:]]
-    for _t, _off, m in pending:
-        yield m
+    if pending:
+        yield [m for _t, _off, m in pending]
 
 
 def _time(m: Message) -> int:

@@ -144,3 +144,19 @@ def test_fast_writer_not_used_where_it_does_not_apply(tmp_path: Path) -> None:
         assert bag._write != bag._writer.write
     with bagio.open_writer(tmp_path / 'derived_sqlite', 'sqlite3') as bag:
         assert bag._write == bag._writer.write
+
+
+@pytest.mark.parametrize('size', [1, 7, 500, 10_000])
+def test_batches_are_the_messages_in_lists(tmp_path: Path, size: int) -> None:
+    path = tmp_path / 'bag'
+    _write(path, _rows(seed=3, n=1200, overlap=True))
+    want, _ = _both(path)
+    with Reader(path) as reader:
+        batches = mcap_fast.batches(reader, reader.connections, size)
+        assert batches is not None
+        lists = [[(c.id, t, bytes(raw)) for c, t, raw in b] for b in batches]
+    assert all(len(b) == size for b in lists[:-1]) and 0 < len(lists[-1]) <= size
+    assert [m for b in lists for m in b] == want
+    got = [(topics, logs, raws) for topics, logs, raws in bagio.iter_raw_batches(path, None, size)]
+    assert [t for _, logs, _ in got for t in logs] == [t for _, t, _ in want]
+    assert [r for _, _, raws in got for r in raws] == [r for _, _, r in want]
