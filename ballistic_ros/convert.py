@@ -82,17 +82,19 @@ import sys
 import tempfile
 import time
 import warnings
+from contextlib import contextmanager
 from collections import defaultdict, deque
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
-from itertools import islice
 from pathlib import Path
 from typing import IO, Any, NoReturn
 
 import numpy as np
 
 from ballistic_ros import bagio, bulk, wire
+from ballistic_ros.chunk_decode import (LOAD, MALFORMED, MARKERS, REFERENCE, DecodedChunk, DecodeSpec,
+                                        ReaderProcess, decode_chunk, read_chunks)
 from ballistic_ros.core import pendulum
 from ballistic_ros.core.config import Config, load_config
 from ballistic_ros.core.errors import BagError, BallisticError, ConfigError, InputError
@@ -142,14 +144,20 @@ SUMMARY_HEADER: tuple[str, ...] = ('bag', 'status', 'steps', 'violations', 'ener
 
 #: Messages decoded together (bulk decoding works per chunk; memory is a few MB).
 CHUNK_MESSAGES = 8192
+#: Bags with at least this many input messages (about 4 minutes of 100 Hz markers and 4 x 500 Hz loads) are
+#: read and decoded in a reader process beside the converter's (chunk_decode.ReaderProcess): it uses a
+#: second core, but starting it costs about half a second.
+READER_PROCESS_MESSAGES = 500_000
+#: Off in the worker processes of --jobs N (they already use the cores).
+_reader_process_allowed = True
 #: Longest stretch of log time (ns) fed to the pipeline as one slice (one batch call per stream).
 SLICE_NS = 100_000_000
 #: Safety margin (ns) in the timing conditions for feeding a slice stream by stream.
 _SAFETY_NS = 2_000_000
 _MARKER_STREAM = '\0markers'   # the marker stream's key in the stream state (not a topic name)
 
-_MARKERS, _LOAD, _REFERENCE = 0, 1, 2
-_MALFORMED = -1
+_MARKERS, _LOAD, _REFERENCE = MARKERS, LOAD, REFERENCE   # topic kinds (chunk_decode's codes)
+_MALFORMED = MALFORMED
 _MARKER_TYPES = {'pointcloud2': wire.POINTCLOUD2, 'marker_array': wire.MARKER_ARRAY}
 _BAG_SUFFIXES = ('.mcap', '.db3')
 
@@ -337,6 +345,7 @@ class _Feeder:
         self.pipe = pipe
         self.tap = tap  # sees (first load stamp, {load topic: stamps}) of every decoded chunk
         self.per_message = per_message
+        self.spec = DecodeSpec(dict(plan.kinds), plan.markers_type, tuple(cfg.markers.markers))
         self.malformed: dict[str, int] = defaultdict(int)
         self.frames_ok = 0
         # stream state across chunks (see _regular_slices)
@@ -366,20 +375,22 @@ class _Feeder:
         if topics == []:
             return
         process = self._process_per_message if self.per_message else self._process
-        messages = bagio.iter_raw(self.plan.bag, topics)
-        if copy is None:   # only the pipeline's topics are read: take them a chunk at a time
-            while True:
-                batch = list(islice(messages, CHUNK_MESSAGES))
-                if not batch:
-                    break
-                batch_topics, _types, batch_log, batch_raw = (list(c) for c in zip(*batch))
-                del batch
+        if copy is None and not self.per_message:   # only the pipeline's topics: decoded a chunk at a time
+            with self._chunks() as chunks:
+                for decoded in chunks:
+                    last_log = int(decoded.log[-1])
+                    yield from self._feed(decoded)
+                    if progress is not None:
+                        progress.advance(len(decoded))
+        elif copy is None:
+            for batch_topics, batch_log, batch_raw in bagio.iter_raw_batches(self.plan.bag, topics,
+                                                                             CHUNK_MESSAGES):
                 last_log = batch_log[-1]
                 yield from process(batch_topics, batch_raw, batch_log)
                 if progress is not None:
                     progress.advance(len(batch_topics))
         else:
-            for topic, msgtype, log_ns, raw in messages:
+            for topic, msgtype, log_ns, raw in bagio.iter_raw(self.plan.bag, topics):
                 last_log = log_ns
                 copy(topic, msgtype, log_ns, raw)
                 done += 1
@@ -407,81 +418,38 @@ class _Feeder:
             yield out
 
     # ------------------------------------------------------------------------------------ decoding
-    def _decode_markers(self, raws: list[bytes]) -> tuple[np.ndarray, np.ndarray, np.ndarray,
-                                                           dict[int, np.ndarray], list[tuple[int, str]]]:
-        """(stamps, xyz (n, N, 3), ok, other point counts {j: (M, 3)}, bad) of one chunk's marker messages."""
-        n_markers = len(self.cfg.markers.markers)
-        if self.plan.markers_type == wire.POINTCLOUD2:
-            return bulk.pointcloud_xyz_block(raws, n_markers)
-        names = tuple(self.cfg.markers.markers)
-        n = len(raws)
-        stamps = np.zeros(n, dtype=np.int64)
-        xyz = np.full((n, n_markers, 3), np.nan)
-        ok = np.zeros(n, dtype=bool)
-        bad: list[tuple[int, str]] = []
-        for j, raw in enumerate(raws):
+    @contextmanager
+    def _chunks(self) -> Iterator[Iterable[DecodedChunk]]:
+        """The decoded chunks of the bag: from a reader process beside this one for long bags (see
+        READER_PROCESS_MESSAGES), else read and decoded here."""
+        reader: ReaderProcess | None = None
+        if _reader_process_allowed and self.plan.read_count >= READER_PROCESS_MESSAGES:
             try:
-                stamps[j], xyz[j] = wire.decode_marker_array(raw, names)
-                ok[j] = True
-            except InputError as err:
-                bad.append((j, str(err)))
-        return stamps, xyz, ok, {}, bad
+                reader = ReaderProcess(self.plan.bag, self.spec, CHUNK_MESSAGES)
+            except (OSError, AssertionError):   # cannot start a process here: read in this one
+                reader = None
+        if reader is None:
+            yield read_chunks(self.plan.bag, self.spec, CHUNK_MESSAGES)
+            return
+        with reader:
+            yield reader
 
     def _process(self, topics: list[str], raws: list[bytes], logs: list[int]) -> Iterator[list[Record]]:
+        """One chunk of raw messages: decoded, then fed (:meth:`_feed`)."""
+        yield from self._feed(decode_chunk(self.spec, topics, raws, logs))
+
+    def _feed(self, decoded: DecodedChunk) -> Iterator[list[Record]]:
         """One decoded chunk, fed in slices of <= SLICE_NS of log time (see the class docstring)."""
-        n = len(topics)
-        kinds = self.plan.kinds
-        by_topic: dict[str, list[int]] = defaultdict(list)
-        for i, topic in enumerate(topics):
-            by_topic[topic].append(i)
-        log_arr = np.asarray(logs, dtype=np.int64)
+        n = len(decoded)
+        topics = decoded.topics
+        log_arr = decoded.log
         cell = (log_arr - self.plan.start_ns) // SLICE_NS
         bounds = np.concatenate([[0], np.flatnonzero(np.diff(cell)) + 1, [n]]).astype(np.int64)
-        # What is at each position: _LOAD (index into the topic's arrays), _MARKERS (index into the marker
-        # chunk), _REFERENCE (index into `singles`: malformed messages, references, odd-width frames).
-        what = np.full(n, _REFERENCE, dtype=np.int64)
-        index = np.zeros(n, dtype=np.int64)
-        singles: list[tuple[int, Any]] = []
-
-        def single(pos: int, code: int, value: Any) -> None:
-            index[pos] = len(singles)
-            singles.append((code, value))
-
-        loads: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}   # topic -> positions, stamps, fz
-        markers: tuple[np.ndarray, np.ndarray] = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
+        what, index, singles, loads = decoded.what, decoded.index, decoded.singles, decoded.loads
+        markers = (decoded.marker_pos, decoded.marker_stamps)
         chunk: MarkerChunk | None = None
-        for topic, idx in by_topic.items():
-            kind = kinds[topic]
-            raws_t = [raws[i] for i in idx]
-            pos_all = np.asarray(idx, dtype=np.int64)
-            if kind == _LOAD:
-                st, fz, bad = bulk.wrench_fz_many(raws_t)
-                good = np.ones(len(idx), dtype=bool)
-                for j, reason in bad:
-                    good[j] = False
-                    single(idx[j], _MALFORMED, (topic, logs[idx[j]], reason))
-                pos = pos_all[good]
-                loads[topic] = (pos, st[good], fz[good])
-                what[pos] = _LOAD
-                index[pos] = np.arange(len(pos))
-            elif kind == _MARKERS:
-                st, xyz, ok, other, bad = self._decode_markers(raws_t)
-                for j, reason in bad:
-                    single(idx[j], _MALFORMED, (topic, logs[idx[j]], reason))
-                for j, pts in other.items():
-                    single(idx[j], _MARKERS, (topic, logs[idx[j]], int(st[j]), pts))
-                markers = (pos_all[ok], st[ok])
-                what[markers[0]] = _MARKERS
-                index[markers[0]] = np.arange(len(markers[0]))
-                chunk = self.pipe.prepare_markers(st[ok], xyz[ok])
-            else:
-                for i in idx:
-                    try:
-                        ev = wire.decode_event(raws[i])
-                    except InputError as err:
-                        single(i, _MALFORMED, (topic, logs[i], str(err)))
-                    else:
-                        single(i, _REFERENCE, ev)
+        if decoded.marker_xyz is not None:
+            chunk = self.pipe.prepare_markers(decoded.marker_stamps, decoded.marker_xyz)
         regular = self._regular_slices(bounds, log_arr, loads, markers, np.flatnonzero(what == _REFERENCE))
         if self.tap is not None:
             first = min(((int(p[0]), int(st[0])) for p, st, _f in loads.values() if len(p)), default=None)
@@ -1160,6 +1128,12 @@ def _quiet_warnings() -> None:
         warnings.simplefilter('ignore')
 
 
+def _in_job_worker() -> None:
+    """ProcessPoolExecutor initializer of --jobs N: no reader process per bag (the jobs use the cores)."""
+    global _reader_process_allowed
+    _reader_process_allowed = False
+
+
 def _run_job(job: _Job, progress: Progress | None = None) -> BagSummary:
     """Convert one bag of a batch; never raises for a bad bag (the summary says failed)."""
     _quiet_warnings()
@@ -1308,7 +1282,7 @@ def _main_batch(bags: list[Path], out: Path, tmp: Path, args: argparse.Namespace
             results[job.name] = _run_job(job)
             progress.advance(1)
     else:
-        with ProcessPoolExecutor(max_workers=min(args.jobs, len(jobs))) as pool:
+        with ProcessPoolExecutor(max_workers=min(args.jobs, len(jobs)), initializer=_in_job_worker) as pool:
             futures = {pool.submit(_run_job, job): job for job in jobs}
             try:
                 for fut in as_completed(futures):

@@ -837,3 +837,53 @@ def test_sliced_conversion_equals_message_by_message(tmp_path: Path, monkeypatch
     assert any(r[-2] == 'true' for r in com) and any('com_invalid' in r[-1] for r in com)
     assert 'went backwards' in quality and 'malformed message on /mocap/markers' in quality
     assert 'malformed message on /insole/' in quality
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_reader_process_equals_reading_in_process(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                  storage: str) -> None:
+    """Long bags are read and decoded in a child process (chunk_decode.ReaderProcess): same outputs, byte
+    for byte, as reading in the converter's own process (here forced for a short, awkward bag)."""
+    from ballistic_ros import chunk_decode
+    bag = _awkward_bag(tmp_path / 'awkward', storage, 0)
+    cfg = load_config([convert.params_beside(bag)])
+    here = convert.convert_bag(bag, tmp_path / 'here', cfg, storage)
+    started = []
+    real_init = chunk_decode.ReaderProcess.__init__
+
+    def init(self: Any, *args: Any) -> None:
+        started.append(args)
+        real_init(self, *args)
+
+    monkeypatch.setattr(chunk_decode.ReaderProcess, '__init__', init)
+    monkeypatch.setattr(convert, 'READER_PROCESS_MESSAGES', 0)
+    child = convert.convert_bag(bag, tmp_path / 'child', cfg, storage)
+    assert len(started) == 1
+    got, want = _outputs(tmp_path / 'child'), _outputs(tmp_path / 'here')
+    assert got.keys() == want.keys()
+    for key in want:
+        assert got[key] == want[key], key
+    assert [s.values() for s in child.steps] == [s.values() for s in here.steps]
+    assert child.quality_issues == here.quality_issues
+
+
+def test_reader_process_reports_a_corrupt_bag(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                              small_bags: dict[str, Path]) -> None:
+    """A bag that fails while being read in the child process: the BagError of reading it here."""
+    from rosbags.rosbag2 import Reader
+    bag = _copy_bag(small_bags['mcap'], tmp_path / 'damaged')
+    f = _storage_file(bag)
+    with Reader(bag) as reader:
+        chunk = reader.storage.storages[0].chunks[-1]   # type: ignore[attr-defined]
+    data = bytearray(f.read_bytes())
+    at = chunk.chunk_start_offset + 9 + 40 + len(chunk.compression)   # the chunk's first record
+    data[at + 1:at + 9] = (2**40).to_bytes(8, 'little')
+    f.write_bytes(bytes(data))
+    cfg = load_config([convert.params_beside(bag)])
+    with pytest.raises(BagError) as here:
+        convert.convert_bag(bag, tmp_path / 'here', cfg)
+    monkeypatch.setattr(convert, 'READER_PROCESS_MESSAGES', 0)
+    with pytest.raises(BagError) as child:
+        convert.convert_bag(bag, tmp_path / 'child', cfg)
+    assert 'corrupt bag' in str(here.value) and 'truncated' in str(here.value)
+    assert str(child.value) == str(here.value)
