@@ -9,6 +9,12 @@ core/pipeline.py, the one the offline Pipeline runs) with the *configured* topic
 ``/ballistic/joints``; with ``events.source: reference`` it subscribes ``topics.reference_events`` and
 passes the annotated events to the stage (the Pipeline's ``add_reference_event``).
 
+The load samples and the landmarks go through a :class:`~ballistic_ros.core.stream_merge.StampMerge`
+before the stage: it hands them on in capture-stamp order across topics, waiting for a topic only while it
+still delivers (at most STALE_S = 0.5 s of wall time), so the stage sees them interleaved as in the bag
+however the executor serves the topics (it works through one topic's backlog at a time when it falls
+behind, e.g. in a fast replay, which made sensors look silent that were not).
+
 Every event the stage releases is published on ``/ballistic/gait_events`` (``wire.encode_event``: a
 DiagnosticArray with one status 'ballistic_ros/gait_event', values time/foot/kind/source, header stamp =
 event time). Silent load sensors, repeated or backwards stamps are the stage's reports; a load topic silent
@@ -18,6 +24,8 @@ make one warning).
 from __future__ import annotations
 
 import sys
+import time
+import traceback
 from typing import Any, Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -26,7 +34,11 @@ from geometry_msgs.msg import PoseArray, WrenchStamped
 from ballistic_ros import wire
 from ballistic_ros.core.pipeline import make_event_stage
 from ballistic_ros.core.records import GaitEvent, QualityIssue
-from ballistic_ros.nodes.common import EVENT_QOS, STREAM_QOS, BallisticNode, run_node
+from ballistic_ros.core.stream_merge import StampMerge
+from ballistic_ros.nodes.common import EVENT_QOS, STALE_S, STREAM_QOS, BallisticNode, run_node
+
+#: The merge's name of the landmark stream (not a topic name: topics start with '/').
+LANDMARKS = 'landmarks'
 
 
 class GaitEventsNode(BallisticNode):
@@ -39,6 +51,7 @@ class GaitEventsNode(BallisticNode):
         self.events_stage = self.stage(lambda: make_event_stage(self.cfg))
         self.events_pub = self.advertise(DiagnosticArray, self.topics['gait_events'], EVENT_QOS)
         self.load_topics = [*self.cfg.foot_sensors['left'], *self.cfg.foot_sensors['right']]
+        self.merge = StampMerge([*self.load_topics, LANDMARKS], patience_s=STALE_S)
         for topic in self.load_topics:
             self.subscribe(WrenchStamped, topic, self._load_callback(topic), self.input_qos, watch=True)
         self.subscribe(PoseArray, self.topics['joints'], self.on_joints, STREAM_QOS)
@@ -46,18 +59,38 @@ class GaitEventsNode(BallisticNode):
             self.subscribe(DiagnosticArray, self.topics['reference_events'], self.on_reference, self.input_qos)
 
     def _load_callback(self, topic: str) -> Callable[[bytes], None]:
-        add_load = self.events_stage.add_load
-
         def on_load(raw: bytes) -> None:
             stamp, _frame_id, fz = wire.decode_wrench_fz(raw)
             self.seen(stamp, topic)
-            self._emit(*add_load(topic, stamp, fz))
+            self._feed(self.merge.push(topic, stamp, fz, time.monotonic()))
 
         return on_load
 
     def on_joints(self, raw: bytes) -> None:
         stamp, joints = wire.decode_joints(raw)
-        self._emit(*self.events_stage.add_landmarks(stamp, joints))
+        self._feed(self.merge.push(LANDMARKS, stamp, joints, time.monotonic()))
+
+    def poll(self, now: float | None = None) -> None:
+        """The watchdog, and the samples that waited for a topic that has gone quiet."""
+        now = time.monotonic() if now is None else now
+        super().poll(now)
+        if self.merge.buffered:
+            self._feed(self.merge.poll(now))
+
+    def _feed(self, items: list[tuple[str, int, Any]]) -> None:
+        """Merged samples into the stage, in the merge's order."""
+        stage = self.events_stage
+        for stream, stamp, value in items:
+            try:
+                if stream == LANDMARKS:
+                    self._emit(*stage.add_landmarks(stamp, value))
+                else:
+                    self._emit(*stage.add_load(stream, stamp, value))
+            except Exception as err:  # one bad sample must not lose the others released with it
+                self.get_logger().error(f'{stream}: {type(err).__name__}: {err}\n{traceback.format_exc()}')
+                self.report(f'stage:{stream}', f'sample of {stream} at {stamp / 1e9:.3f} s could not be '
+                                               f'processed ({type(err).__name__}: {err}); dropped',
+                            level='ERROR', stamp_ns=stamp)
 
     def on_reference(self, raw: bytes) -> None:
         self._emit(*self.events_stage.add_reference(wire.decode_event(raw)))
