@@ -16,7 +16,8 @@ What it does, in one run:
 2. Times (a) the floor: a rosbags pass reading every message's raw bytes; (b) the naive path: a rosbags
    pass deserialising every message; (c) ``ballistic-convert BAG -o OUT --quiet`` as a subprocess (wall
    time, interpreter start included). Prints all three, (c)/(a), (c)/(b) and the real-time factor.
-3. Peak memory (ru_maxrss of the converter process) on a bag of ``--minutes``/6 and on the full bag.
+3. Peak memory (ru_maxrss of the converter process plus that of its reader process, if it started one) on a
+   bag of ``--minutes``/6 and on the full bag.
 4. ``--jobs 2`` against ``--jobs 1`` on ``--batch-bags`` (8) bags of ``--batch-minutes`` (2) each.
 
 Goals (issue 4): (c) < (b); (c) <= 3 (a); memory of the short and the long bag within 1.2x.
@@ -179,7 +180,8 @@ t0 = time.perf_counter()
 from ballistic_ros import convert
 rc = convert.main(sys.argv[1:])
 print(json.dumps({"rc": rc, "seconds_inside": time.perf_counter() - t0,
-                  "maxrss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
+                  "maxrss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+                  "children_maxrss_kb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss}))
 '''
 
 
@@ -195,6 +197,12 @@ def run_convert(args: list[str]) -> dict[str, Any]:
     info: dict[str, Any] = json.loads(proc.stdout.strip().splitlines()[-1])
     info['wall'] = wall
     return info
+
+
+def _rss_mb(info: dict[str, Any]) -> float:
+    """Peak memory of a conversion (MB): the converter's and its reader process's peaks added (an upper
+    bound of their sum at any instant)."""
+    return (info['maxrss_kb'] + info.get('children_maxrss_kb', 0)) / 1024
 
 
 # --------------------------------------------------------------------------------------------- main
@@ -229,7 +237,7 @@ def main() -> int:
         c = run_convert([str(long_bag), '-o', str(work / 'long')])
         shutil.rmtree(work / 'long', ignore_errors=True)
         t_c = c['wall']
-        results.update(convert_s=t_c, convert_inside_s=c['seconds_inside'], long_maxrss_mb=c['maxrss_kb'] / 1024)
+        results.update(convert_s=t_c, convert_inside_s=c['seconds_inside'], long_maxrss_mb=_rss_mb(c))
         rtf = args.minutes * 60 / t_c
         results['real_time_factor'] = rtf
         print(f'(c) ballistic-convert:              {t_c:8.1f} s  (real-time factor {rtf:.1f}x)', flush=True)
@@ -238,7 +246,7 @@ def main() -> int:
             print(f"    (c)/(b) = {t_c / results['naive_s']:.2f}   (goal < 1)", flush=True)
         s = run_convert([str(short_bag), '-o', str(work / 'short')])
         shutil.rmtree(work / 'short', ignore_errors=True)
-        results['short_maxrss_mb'] = s['maxrss_kb'] / 1024
+        results['short_maxrss_mb'] = _rss_mb(s)
         results['short_convert_s'] = s['wall']
         ratio = results['long_maxrss_mb'] / results['short_maxrss_mb']
         results['maxrss_ratio'] = ratio
