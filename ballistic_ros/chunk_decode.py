@@ -14,6 +14,7 @@ import pickle
 import subprocess
 import sys
 import tempfile
+import threading
 from collections import defaultdict
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -141,8 +142,11 @@ def read_chunks(bag: str | Path, spec: DecodeSpec, size: int) -> Iterator[Decode
 
 
 # ------------------------------------------------------------------------------------ reader process
+_READY = 'ready'
 _END = 'end'
 _ERROR = 'error'
+#: Longest wait for the child to start (import numpy, rosbags, the codecs), s.
+_START_TIMEOUT_S = 30.0
 
 
 def _reader_main() -> int:
@@ -151,6 +155,8 @@ def _reader_main() -> int:
     bag, spec, size = pickle.load(sys.stdin.buffer)
     out = sys.stdout.buffer
     try:
+        pickle.dump(_READY, out)
+        out.flush()
         for chunk in read_chunks(bag, spec, size):
             pickle.dump(chunk, out, protocol=pickle.HIGHEST_PROTOCOL)
         pickle.dump(_END, out)
@@ -180,12 +186,35 @@ class ReaderProcess:
                                       env=env)
         assert self._proc.stdin is not None and self._proc.stdout is not None
         self._out = self._proc.stdout
+        ready: Any = None
         try:
-            pickle.dump((str(bag), spec, size), self._proc.stdin)
-            self._proc.stdin.close()
-        except OSError:
+            try:
+                pickle.dump((str(bag), spec, size), self._proc.stdin)
+                self._proc.stdin.close()
+            except OSError:   # the child is gone already (broken pipe)
+                pass
+            else:
+                ready = self._first_item()
+        except BaseException:
             self.close()
             raise
+        if ready != _READY:   # the child could not start (not importable here?): the caller reads itself
+            why = self._why()
+            self.close()
+            raise OSError(f'reader process did not start: {why}')
+
+    def _first_item(self) -> Any:
+        done = threading.Event()
+        timer = threading.Timer(_START_TIMEOUT_S, lambda: None if done.is_set() else self._proc.kill())
+        timer.daemon = True
+        timer.start()
+        try:
+            return pickle.load(self._out)
+        except (EOFError, pickle.UnpicklingError):
+            return None
+        finally:
+            done.set()
+            timer.cancel()
 
     def __enter__(self) -> ReaderProcess:
         return self

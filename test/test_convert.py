@@ -887,3 +887,21 @@ def test_reader_process_reports_a_corrupt_bag(tmp_path: Path, monkeypatch: pytes
         convert.convert_bag(bag, tmp_path / 'child', cfg)
     assert 'corrupt bag' in str(here.value) and 'truncated' in str(here.value)
     assert str(child.value) == str(here.value)
+
+
+def test_reader_process_that_cannot_start_falls_back(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                     small_bags: dict[str, Path]) -> None:
+    """A child that cannot start (here: an interpreter that exits at once) is not an error: the converter
+    reads the bag itself, with the same outputs."""
+    from ballistic_ros import chunk_decode
+    bag = small_bags['mcap']
+    cfg = load_config([convert.params_beside(bag)])
+    convert.convert_bag(bag, tmp_path / 'here', cfg)
+    with pytest.raises(OSError, match='did not start'):
+        monkeypatch.setattr(chunk_decode.sys, 'executable', shutil.which('false') or '/bin/false')
+        chunk_decode.ReaderProcess(bag, chunk_decode.DecodeSpec({}, '', ()), 10)
+    monkeypatch.setattr(convert, 'READER_PROCESS_MESSAGES', 0)
+    convert.convert_bag(bag, tmp_path / 'fallback', cfg)
+    got, want = _outputs(tmp_path / 'fallback'), _outputs(tmp_path / 'here')
+    for key in want:
+        assert got[key] == want[key], key
