@@ -1011,7 +1011,7 @@ def print_replay_table(reps: list[Replay], offline_steps: int, offline_com: int)
     print(hdr)
     print('-' * len(hdr))
     ref = next((r.com for r in reps if r.rate == 1 and r.ok), offline_com)
-    best = 0.0
+    best = best_effective = 0.0
     chain_ok = True
     for r in sorted(reps, key=lambda r: r.rate):
         if not r.ok:
@@ -1021,13 +1021,15 @@ def print_replay_table(reps: list[Replay], offline_steps: int, offline_com: int)
         good = r.steps_equal_offline and r.com == offline_com and r.com == ref
         if good and chain_ok:
             best = max(best, r.rate)
+            best_effective = max(best_effective, r.effective_rate)
         else:
             chain_ok = False
         cpu = ' '.join(f'{r.cpu_s.get(n, float("nan")):.2f}' for n in NODES4)
         print(f'{r.rate:>5g} | {r.steps:>5} {"yes" if r.steps_equal_offline else "NO":>8} | {r.com:>5} '
               f'{offline_com - r.com:>7} | {r.play_wall_s:>6.2f} {r.effective_rate:>6.1f} | {r.foreign_pct:>6.0f} | '
               f'{cpu} ({r.cpu_s.get("bag_play", float("nan")):.2f})')
-    print(f'Largest rate with zero drops (and all lower rates too): {best:g} (goal >= 20)')
+    print(f'Largest rate with zero drops (and all lower rates too): {best:g} requested, '
+          f'{best_effective:.1f} effective (bag time / replay wall time) (goal >= 20)')
     for r in sorted(reps, key=lambda r: r.rate):
         for d in r.step_diffs[:3]:
             print(f'  [R={r.rate:g}] {d[:230]}')
