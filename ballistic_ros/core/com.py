@@ -11,10 +11,9 @@ from collections import deque
 from typing import Deque, Sequence
 
 import numpy as np
-from numpy.lib.stride_tricks import as_strided
 
 from .config import Config
-from .filtering import LowpassDesign
+from .filtering import FixedLagFilter, GapFiller, LowpassDesign
 from .records import JOINT_NAMES, NS_PER_S, ComSample, GaitEvent, QualityIssue, SegmentFrame
 from .segments import segment_masses
 
@@ -41,10 +40,9 @@ class ComEstimator:
     """Streaming COM estimator; ``add(frame)`` -> (ComSamples, QualityIssues).
 
     ``add_many(frames)`` is its batch twin (bit-identical, same samples and issues in the same
-    order). Both run one kernel: the gap bridging and fixed-lag filtering of
-    :class:`~.filtering.GapFiller` and :class:`~.filtering.FixedLagFilter` (same arithmetic: the
-    interpolation expression of GapFiller, the product ``taps_rev @ window`` of FixedLagFilter),
-    with the filter products of a whole batch taken in one stacked matmul.
+    order). Both run one kernel, :meth:`add_channels`: the gaps bridged by a
+    :class:`~.filtering.GapFiller` row by row, the rows of a whole batch filtered by one
+    :meth:`~.filtering.FixedLagFilter.push_many`.
     """
 
     node = "com_estimator"
@@ -74,36 +72,18 @@ class ComEstimator:
     def _start(self, fs: float) -> None:
         self._fs = fs
         self.design = LowpassDesign(fs, self.cfg.cutoff_hz, self.cfg.lag_s)
-        self._pos_rev = np.ascontiguousarray(self.design.taps_pos[::-1])
-        self._vel_rev = np.ascontiguousarray(self.design.taps_vel[::-1])
-        self._width = len(self._pos_rev)
-        self._lag = self._width // 2
         self._dt_ns = NS_PER_S / fs
-        self._max_gap = int(np.floor(self.cfg.max_interpolate_s * fs + 1e-9))
+        self._filter = FixedLagFilter(self.design, 9)
+        self._gaps = GapFiller(int(np.floor(self.cfg.max_interpolate_s * fs + 1e-9)), 9)
+        self._held: Deque[int] = deque()   # stamps of the rows in the gap filler, oldest first
         self._started = True
-        self._reset_filter()
-        self._reset_gaps()
-
-    def _reset_filter(self) -> None:
-        """FixedLagFilter.reset: no samples pushed."""
-        self._hist = np.zeros((self._width - 1, 9))   # the newest width-1 filter rows (0 where bad)
-        self._pushed = 0
-        self._last_bad = -1                            # push index of the newest non-finite row
-
-    def _reset_gaps(self) -> None:
-        """GapFiller.reset: nothing held (held rows are discarded)."""
-        self._has_left = False
-        self._left = _NAN9
-        self._gap_held: list[int] = []   # stamps of the missing rows held while a gap is open
-        self._overflow = False
 
     def _clear_pushes(self) -> None:
-        """Rows released to the filter but not yet filtered (the batch being processed)."""
+        """Rows released by the gap filler but not yet filtered (the batch being processed)."""
+        self._p_rows: list[np.ndarray] = []
         self._p_stamp: list[int] = []
         self._p_interp: list[bool] = []
-        self._p_src: list[int] = []        # >= 0: row of the batch's channel array; -1: NaN row; -2: _p_rows
         self._p_frame: list[int] = []      # batch frame index whose input released the row
-        self._p_rows: dict[int, np.ndarray] = {}
 
     @property
     def lag_s(self) -> float:
@@ -150,9 +130,6 @@ class ComEstimator:
         out: list[tuple[list[ComSample], list[QualityIssue]]] = [_NOTHING] * n  # filled in when needed
         if n == 0:
             return out
-        valid = np.all(np.isfinite(x), axis=1).tolist()
-        nan_index = n  # row n of the extended channel array is all-NaN
-        self._chunk = np.concatenate([x, _NAN9[None]])
         for t in range(n):
             stamp = stamps[t]
             last = self._last_stamp
@@ -166,7 +143,7 @@ class ComEstimator:
                 self.reset()
             self._last_stamp = stamp
             if not self._started:
-                self._startup.append((stamp, x[t].copy()))
+                self._startup.append((stamp, x[t]))
                 if len(self._startup) < _RATE_FRAMES:
                     continue
                 st = np.array([s for s, _ in self._startup])
@@ -176,15 +153,15 @@ class ComEstimator:
                 self._start(1.0 / dt)
                 buffered, self._startup = self._startup, []
                 for s, row in buffered:
-                    self._push(s, -2, row, t)
+                    self._push(s, row, t)
                 continue
-            self._push(stamp, t if valid[t] else nan_index, None, t)
+            self._push(stamp, x[t], t)
         self._finish(out)
         return out
 
-    def _push(self, stamp: int, src: int, row: np.ndarray | None, frame: int) -> None:
-        """ComEstimator slot logic (dropped frames become NaN slots, jitter onto a filled slot is
-        dropped), then the gap filler. src: channel row (valid, or the NaN row), or -2 with ``row``."""
+    def _push(self, stamp: int, row: np.ndarray, frame: int) -> None:
+        """Slot logic (dropped frames become NaN slots, jitter onto a filled slot is dropped), then the
+        gap filler; ``frame``: the batch frame whose input this is."""
         if self._t0 is None:
             self._t0 = stamp
         dt_ns = self._dt_ns
@@ -192,93 +169,33 @@ class ComEstimator:
         if index <= self._last_index:
             return  # jitter onto an already-filled slot: keep the first
         for missing in range(self._last_index + 1, index):  # dropped frames -> gaps
-            self._gap(self._t0 + int(round(missing * dt_ns)), -1, _NAN9, frame)
+            self._fill(self._t0 + int(round(missing * dt_ns)), _NAN9, frame)
         self._last_index = index
-        if src == -2:
-            assert row is not None
-            if not np.all(np.isfinite(row)):
-                src, row = -1, _NAN9
-        else:
-            row = self._chunk[src]
-            if src == len(self._chunk) - 1:
-                src = -1
-        self._gap(stamp, src, row, frame)
+        self._fill(stamp, row, frame)
 
-    def _gap(self, stamp: int, src: int, row: np.ndarray, frame: int) -> None:
-        """GapFiller.push: src -1 is a missing row."""
-        if src == -1:
-            if not self._has_left or self._overflow:
-                self._release(stamp, -1, None, False, frame)
-                return
-            held = self._gap_held
-            held.append(stamp)
-            if len(held) > self._max_gap:
-                for s in held:
-                    self._release(s, -1, None, False, frame)
-                held.clear()
-                self._overflow = True
-            return
-        held = self._gap_held
-        if held:
-            # GapFiller's expression, so the bridged rows are bit-identical to it.
-            span = len(held) + 1
-            frac = np.arange(1, span) / span
-            filled = self._left + (row - self._left) * frac[:, None]
-            for s, r in zip(held, filled):
-                self._release(s, -2, r, True, frame)
-            held.clear()
-        self._overflow = False
-        self._left = row
-        self._has_left = True
-        self._release(stamp, src, row if src == -2 else None, False, frame)
+    def _fill(self, stamp: int, row: np.ndarray, frame: int) -> None:
+        self._held.append(stamp)
+        for value, interpolated in self._gaps.push(row):
+            self._release(self._held.popleft(), value, interpolated, frame)
 
-    def _release(self, stamp: int, src: int, row: np.ndarray | None, interpolated: bool, frame: int) -> None:
-        if src == -2:
-            assert row is not None
-            self._p_rows[len(self._p_src)] = row
+    def _release(self, stamp: int, row: np.ndarray, interpolated: bool, frame: int) -> None:
+        self._p_rows.append(row)
         self._p_stamp.append(stamp)
         self._p_interp.append(interpolated)
-        self._p_src.append(src)
         self._p_frame.append(frame)
 
     def _finish(self, out: list[tuple[list[ComSample], list[QualityIssue]]]) -> None:
-        """Filter the released rows (FixedLagFilter.push for each, the products in one stacked
-        matmul) and emit the samples that became final, each into the list of its frame."""
-        count = len(self._p_src)
+        """Filter the released rows (one FixedLagFilter.push_many) and emit the samples that became
+        final, each into the list of the frame whose input released its filter output."""
+        count = len(self._p_rows)
         if count == 0:
             return
-        src = np.array(self._p_src, dtype=np.intp)
-        src[src < 0] = len(self._chunk) - 1
-        rows = self._chunk[src]
-        for k, r in self._p_rows.items():
-            rows[k] = r
-        bad = ~np.all(np.isfinite(rows), axis=1)
-        rows[bad] = 0.0
-        width, lag = self._width, self._lag
-        n0 = self._pushed
-        hist = np.concatenate([self._hist, rows])       # hist[j] is push n0 - (width - 1) + j
-        self._hist = hist[count:].copy()
-        idx = np.arange(n0, n0 + count)
-        last_bad = np.maximum.accumulate(np.where(bad, idx, -1))
-        last_bad = np.maximum(last_bad, self._last_bad)
-        self._last_bad = int(last_bad[-1])
-        self._pushed = n0 + count
-        first = max(0, lag - n0)                           # the first push that emits an output
-        meta = self._meta
-        meta.extend(zip(self._p_stamp, self._p_interp))
-        frames_of = self._p_frame
+        pos, vel = self._filter.push_many(np.stack(self._p_rows))
+        self._meta.extend(zip(self._p_stamp, self._p_interp))
+        frames_of = self._p_frame[count - len(pos):]
         self._clear_pushes()
-        if first >= count:
-            return
-        windows = as_strided(hist, shape=(count, width, 9), strides=(hist.strides[0],) + hist.strides,
-                             writeable=False)[first:]
-        pos = self._pos_rev @ windows
-        vel = self._vel_rev @ windows
-        oldest = idx[first:] - width + 1
-        nan = (oldest < 0) | (last_bad[first:] >= oldest)
-        pos[nan] = np.nan
-        vel[nan] = np.nan
-        self._emit(pos, vel, [frames_of[k] for k in range(first, count)], out)
+        if len(pos):
+            self._emit(pos, vel, frames_of, out)
 
     def _emit(self, pos: np.ndarray, vel: np.ndarray, frames: Sequence[int],
               out: list[tuple[list[ComSample], list[QualityIssue]]] | None,
@@ -318,25 +235,21 @@ class ComEstimator:
             stamps = np.array([s for s, _ in self._startup])
             if len(stamps) >= 2:
                 self._start(NS_PER_S / float(np.median(np.diff(stamps))))
-                self._chunk = _NAN9[None]
                 for stamp, xs in self._startup:
-                    self._push(stamp, -2, xs, 0)
+                    self._push(stamp, xs, 0)
             self._startup = []
         if not self._started:
             return out, issues
-        self._chunk = _NAN9[None]
-        for s in self._gap_held:           # GapFiller.flush: held rows released as NaN
-            self._release(s, -1, None, False, 0)
-        self._reset_gaps()
+        for value, interpolated in self._gaps.flush():   # held rows: NaN (no right neighbour)
+            self._release(self._held.popleft(), value, interpolated, 0)
         box: list[tuple[list[ComSample], list[QualityIssue]]] = [([], issues)]
         self._finish(box)
         out = box[0][0]
-        owed = len(self._meta)             # FixedLagFilter.flush: the outputs still owed are NaN
+        owed = self._filter.flush()          # the outputs still owed: NaN (incomplete windows)
         if owed:
-            nan = np.full((owed, 9), np.nan)
+            nan = np.full((len(owed), 9), np.nan)
             tail: list[QualityIssue] = []  # the end of input is not a data-quality problem
-            out += self._emit(nan, nan.copy(), [0] * owed, None, tail)
-        self._reset_filter()
+            out += self._emit(nan, nan.copy(), [0] * len(owed), None, tail)
         return out, issues
 
 

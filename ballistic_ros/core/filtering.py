@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
+from numpy.lib.stride_tricks import as_strided, sliding_window_view
 from scipy import signal
 
 from .errors import ConfigError, InputError
@@ -155,6 +155,8 @@ class FixedLagFilter:
 
     Equal to filter_batch on the same data (to rounding), NaN placement included: the first K+1
     outputs and the K+1 emitted by :meth:`flush` are NaN (their window is incomplete).
+    :meth:`push_many` takes many rows at once (the filter products in one stacked matmul); :meth:`push`
+    is push_many of one row, so both give bit-identical outputs.
     """
 
     def __init__(self, design: LowpassDesign, channels: int) -> None:
@@ -177,17 +179,19 @@ class FixedLagFilter:
         self._vel_rev = np.ascontiguousarray(vel[::-1])
         self._width = len(pos)
         self.lag_samples = self._width // 2
-        # Doubled ring buffer: each sample is written at i and i+width, so the window of the
-        # newest `width` samples is always one contiguous slice (no per-sample copy).
-        self._buf = np.zeros((2 * self._width, self.channels))
         self.reset()
 
     def reset(self) -> None:
         """Forget all samples (a new, unrelated stream follows)."""
-        self._buf.fill(0.0)
+        self._hist = np.zeros((self._width - 1, self.channels))  # the newest width-1 rows (0 where bad)
         self._pushed = 0
         self._emitted = 0
-        self._last_bad = -1  # index of the newest non-finite row
+        self._last_bad = -1  # push index of the newest non-finite row
+
+    @property
+    def owed(self) -> int:
+        """Outputs not yet emitted (the samples in the lag)."""
+        return self._pushed - self._emitted
 
     def _nan(self) -> FilterOutput:
         return np.full(self.channels, np.nan), np.full(self.channels, np.nan)
@@ -197,30 +201,42 @@ class FixedLagFilter:
         row = np.asarray(x, dtype=float)
         if row.shape != (self.channels,):
             raise InputError(f"filter sample must have shape ({self.channels},), got {row.shape}")
-        n = self._pushed
-        slot = n % self._width
-        if np.all(np.isfinite(row)):
-            self._buf[slot] = row
-            self._buf[slot + self._width] = row
-        else:
-            self._buf[slot] = 0.0
-            self._buf[slot + self._width] = 0.0
-            self._last_bad = n
-        self._pushed = n + 1
-        if n < self.lag_samples:
-            return None
-        self._emitted += 1
-        oldest = n - self._width + 1
-        if oldest < 0 or self._last_bad >= oldest:
-            return self._nan()
-        start = (n + 1) % self._width
-        window = self._buf[start:start + self._width]
-        return self._pos_rev @ window, self._vel_rev @ window
+        pos, vel = self.push_many(row[None])
+        return (pos[0], vel[0]) if len(pos) else None
+
+    def push_many(self, rows: np.ndarray) -> FilterOutput:
+        """Add rows (Q, C) in order; return the (pos, vel) outputs (R, C) that became available, oldest
+        first: one per push from the `lag_samples`-th of the stream on (R = Q once the filter is full)."""
+        rows = np.array(rows, dtype=float)   # a copy: bad rows are zeroed in it
+        if rows.ndim != 2 or rows.shape[1] != self.channels:
+            raise InputError(f"filter samples must have shape (Q, {self.channels}), got {rows.shape}")
+        count = len(rows)
+        n0 = self._pushed
+        bad = ~np.all(np.isfinite(rows), axis=1)
+        rows[bad] = 0.0
+        width = self._width
+        hist = np.concatenate([self._hist, rows])       # hist[j] is push n0 - (width - 1) + j
+        self._hist = hist[count:].copy()
+        idx = np.arange(n0, n0 + count)
+        last_bad = np.maximum(np.maximum.accumulate(np.where(bad, idx, -1)), self._last_bad)
+        if count:
+            self._last_bad = int(last_bad[-1])
+        self._pushed = n0 + count
+        first = min(count, max(0, self.lag_samples - n0))   # the first push that emits an output
+        self._emitted += count - first
+        windows = as_strided(hist, shape=(count, width, self.channels),
+                             strides=(hist.strides[0],) + hist.strides, writeable=False)[first:]
+        pos = self._pos_rev @ windows
+        vel = self._vel_rev @ windows
+        oldest = idx[first:] - width + 1
+        nan = (oldest < 0) | (last_bad[first:] >= oldest)
+        pos[nan] = np.nan
+        vel[nan] = np.nan
+        return pos, vel
 
     def flush(self) -> list[FilterOutput]:
         """End of stream: the outputs still owed (NaN, their window is incomplete); then reset."""
-        owed = self._pushed - self._emitted
-        out = [self._nan() for _ in range(owed)]
+        out = [self._nan() for _ in range(self.owed)]
         self.reset()
         return out
 
