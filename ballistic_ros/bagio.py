@@ -589,12 +589,14 @@ def iter_raw_batches(
             return
         try:
             fast = mcap_fast.batches(reader, conns, size)
-            if fast is None:
-                source = reader.messages(connections=conns)
-                fast = iter(lambda: list(islice(source, size)), [])
-            for batch in fast:
+            if fast is not None:   # its log times are ints and its messages bytes already
+                for batch in fast:
+                    yield [c.topic for c, _, _ in batch], [t for _, t, _ in batch], [r for _, _, r in batch]
+                return
+            source = reader.messages(connections=conns)
+            for batch in iter(lambda: list(islice(source, size)), []):
                 yield ([c.topic for c, _, _ in batch], [int(t) for _, t, _ in batch],
-                       [r if type(r) is bytes else bytes(r) for _, _, r in batch])
+                       [bytes(r) for _, _, r in batch])
         except Exception as err:
             raise BagError(f'{path}: corrupt bag: {_one_line(err)}') from err
 

@@ -713,8 +713,8 @@ class _LoadGaps:
 
     def chunk(self, first_ns: int | None, stamps: dict[str, np.ndarray]) -> None:
         """Feeder tap: the stamps of a decoded chunk's load samples per topic (in order), and the first
-        of them in bag order. The same as :meth:`sample` for each sample in bag order (a topic's gaps
-        only depend on its own stamps and on the first load stamp of the bag)."""
+        of them in bag order (a topic's gaps only depend on its own stamps and on the first load stamp
+        of the bag, so the chunk's topics can be taken one after the other)."""
         if self.first is None:
             self.first = first_ns
         silence = self.silence_ns
@@ -735,16 +735,6 @@ class _LoadGaps:
             for k in np.flatnonzero(cur - prev > silence).tolist():
                 gaps.append((int(prev[k]), int(cur[k])))
             self.last[topic] = int(st[-1])
-
-    def sample(self, topic: str, stamp_ns: int) -> None:
-        last = self.last[topic]
-        if self.first is None:
-            self.first = stamp_ns
-        if last is not None and stamp_ns - last > self.silence_ns:
-            self.gaps[topic].append((last, stamp_ns))
-        elif last is None and self.first is not None and stamp_ns - self.first > self.silence_ns:
-            self.gaps[topic].append((self.first, stamp_ns))
-        self.last[topic] = stamp_ns
 
     def at(self, stamp_ns: int, newest_ns: int) -> list[str]:
         """Topics silent at stamp_ns (gap longer than silence_s around it), given data seen up to newest_ns."""

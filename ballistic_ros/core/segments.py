@@ -129,12 +129,6 @@ class SegmentModel:
         batch = self.batch(stamps_ns, xyz)
         return batch.frames, [i for more in batch.issues for i in more]
 
-    def frames_each(self, stamps_ns: Sequence[int] | np.ndarray,
-                    xyz: np.ndarray) -> list[tuple[SegmentFrame, list[QualityIssue]]]:
-        """As :meth:`frames`, but (frame, its issues) per frame."""
-        batch = self.batch(stamps_ns, xyz)
-        return [(f, list(i)) for f, i in zip(batch.frames, batch.issues)]
-
     def batch(self, stamps_ns: Sequence[int] | np.ndarray, xyz: np.ndarray) -> SegmentBatch:
         """The kernel of :meth:`frame` and :meth:`frames`: T frames at once (the geometry vectorised
         over the batch, the missing-marker episodes frame by frame over precomputed masks)."""
