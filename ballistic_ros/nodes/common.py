@@ -342,32 +342,23 @@ class BallisticNode(Node):
         - ``matched: <topic> -> n subscribers`` / ``unmatched: <topic> -> n subscribers left`` likewise
           for a publisher's matched subscriptions.
         """
-        for entry in self._connections:
-            sub, before = entry
+        self._log_matches(self._connections, 'get_publisher_count',
+                          'connected: {topic} ({n} publisher{s})', 'disconnected: {topic} ({n} publisher{s} left)')
+        self._log_matches(self._publications, 'get_subscription_count',
+                          'matched: {topic} -> {n} subscriber{s}', 'unmatched: {topic} -> {n} subscriber{s} left')
+
+    def _log_matches(self, entries: list[list[Any]], count: str, gained: str, lost: str) -> None:
+        """Log each entry ([subscription or publisher, last count]) whose matched count changed."""
+        for entry in entries:
+            endpoint, before = entry
             try:
-                n = sub.get_publisher_count()
+                n = getattr(endpoint, count)()
             except Exception:  # noqa: BLE001 - node being destroyed
                 continue
             if n != before:
                 entry[1] = n
-                plural = 's' if n != 1 else ''
-                if n > before:
-                    self.get_logger().info(f'connected: {sub.topic_name} ({n} publisher{plural})')
-                else:
-                    self.get_logger().info(f'disconnected: {sub.topic_name} ({n} publisher{plural} left)')
-        for entry in self._publications:
-            pub, before = entry
-            try:
-                n = pub.get_subscription_count()
-            except Exception:  # noqa: BLE001
-                continue
-            if n != before:
-                entry[1] = n
-                plural = 's' if n != 1 else ''
-                if n > before:
-                    self.get_logger().info(f'matched: {pub.topic_name} -> {n} subscriber{plural}')
-                else:
-                    self.get_logger().info(f'unmatched: {pub.topic_name} -> {n} subscriber{plural} left')
+                line = gained if n > before else lost
+                self.get_logger().info(line.format(topic=endpoint.topic_name, n=n, s='s' if n != 1 else ''))
 
 
 # -- process entry point ------------------------------------------------------------------------------------
