@@ -128,3 +128,29 @@ def test_silent_load_sensor_is_reported() -> None:
     result = run_pipeline(cfg, gait.marker_stamps_ns, gait.markers, loads)
     silent = [i for i in result.issues if isinstance(i, QualityIssue) and i.key == "silent:/insole/left/toe"]
     assert len(silent) == 1 and "silent" in silent[0].message
+
+
+@pytest.mark.parametrize("rate", [100.0, 250.0])
+def test_verdict_leaves_one_fixed_lag_after_its_toe_off(rate: float) -> None:
+    """Issue 3, "a step verdict is published within the fixed lag (plus a few ms) after its toe-off": in
+    data time, the verdict comes out with the marker frame that takes the toe-off's COM sample out of
+    the filter, i.e. the frame stamped toe-off + the filter's output lag (to one frame)."""
+    gait = generate_gait(seed=4, marker_rate_hz=rate, load_rate_hz=500.0)
+    cfg = load_config(overrides=gait.params)
+    pipe = Pipeline(cfg)
+    loads = sorted(gait.load_items, key=lambda item: item[1])
+    li = 0
+    released_at: dict[int, int] = {}   # toe-off stamp -> stamp of the marker frame that released it
+    for stamp, xyz in zip(gait.marker_stamps_ns.tolist(), gait.markers):
+        while li < len(loads) and loads[li][1] < stamp:
+            for r in pipe.add_load(*loads[li]):
+                assert not isinstance(r, Step), "a verdict between frames: it waits for the COM"
+            li += 1
+        for r in pipe.add_markers(stamp, xyz):
+            if isinstance(r, Step):
+                released_at[r.toe_off_ns] = stamp
+    assert len(released_at) == len(gait.steps)
+    lag_ns = pipe.com.lag_s * NS_PER_S
+    frame_ns = NS_PER_S / rate
+    for toe_off, at in released_at.items():
+        assert lag_ns - frame_ns <= at - toe_off <= lag_ns + frame_ns, (toe_off, at - toe_off, lag_ns)
