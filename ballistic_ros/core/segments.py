@@ -93,7 +93,11 @@ class SegmentModel:
     def compute(self, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Vectorised over leading axes: markers (..., N, 3) -> seg_com (..., 7, 3),
         seg_axis (..., 7, 3) unit long axes, joints (..., 10, 3) in JOINT_NAMES order."""
-        pts = self.markers.evaluate(clean_markers(xyz), self.cfg.subject_measurements)
+        return self._geometry(clean_markers(xyz))
+
+    def _geometry(self, clean: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`compute` on markers already through clean_markers."""
+        pts = self.markers.evaluate(clean, self.cfg.subject_measurements)
         origin = np.stack([pts[self.markers.segments[s][0]] for s in SEGMENT_NAMES], axis=-2)
         end = np.stack([pts[self.markers.segments[s][1]] for s in SEGMENT_NAMES], axis=-2)
         vec = end - origin
@@ -140,10 +144,9 @@ class SegmentModel:
         if not stamps:
             empty = np.zeros((0, len(SEGMENT_NAMES), 3))
             return SegmentBatch([], [], empty, empty.copy(), np.zeros((0, len(JOINT_NAMES), 3)))
-        seg_com, seg_axis, joints = self.compute(xyz)
-        # Missing needed markers (any NaN/inf, or exactly (0, 0, 0)), per frame: the rule of clean_markers.
-        needed = xyz[:, self._needed_idx]
-        missing = np.all(needed == 0.0, axis=-1) | ~np.all(np.isfinite(needed), axis=-1)   # (T, n_needed)
+        clean = clean_markers(xyz)   # a missing marker is all NaN from here on
+        seg_com, seg_axis, joints = self._geometry(clean)
+        missing = ~np.all(np.isfinite(clean[:, self._needed_idx]), axis=-1)   # (T, n_needed)
         any_missing = missing.any(axis=1).tolist()
         names = self.needed
         frames: list[SegmentFrame] = []
