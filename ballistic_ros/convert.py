@@ -92,7 +92,7 @@ from typing import IO, Any, NoReturn
 
 import numpy as np
 
-from ballistic_ros import bagio, bulk, wire
+from ballistic_ros import bagio, wire
 from ballistic_ros.chunk_decode import (LOAD, MALFORMED, MARKERS, REFERENCE, DecodedChunk, DecodeSpec,
                                         ReaderProcess, decode_chunk, read_chunks)
 from ballistic_ros.core import pendulum
@@ -374,21 +374,15 @@ class _Feeder:
         last_log = self.plan.start_ns
         if topics == []:
             return
-        process = self._process_per_message if self.per_message else self._process
-        if copy is None and not self.per_message:   # only the pipeline's topics: decoded a chunk at a time
+        feed = self._feed_per_message if self.per_message else self._feed
+        spec = self.spec
+        if copy is None:   # only the pipeline's topics are read: decoded a chunk at a time
             with self._chunks() as chunks:
                 for decoded in chunks:
                     last_log = int(decoded.log[-1])
-                    yield from self._feed(decoded)
+                    yield from feed(decoded)
                     if progress is not None:
                         progress.advance(len(decoded))
-        elif copy is None:
-            for batch_topics, batch_log, batch_raw in bagio.iter_raw_batches(self.plan.bag, topics,
-                                                                             CHUNK_MESSAGES):
-                last_log = batch_log[-1]
-                yield from process(batch_topics, batch_raw, batch_log)
-                if progress is not None:
-                    progress.advance(len(batch_topics))
         else:
             for topic, msgtype, log_ns, raw in bagio.iter_raw(self.plan.bag, topics):
                 last_log = log_ns
@@ -399,13 +393,13 @@ class _Feeder:
                     batch_raw.append(raw)
                     batch_log.append(log_ns)
                     if len(batch_topics) >= CHUNK_MESSAGES:
-                        yield from process(batch_topics, batch_raw, batch_log)
+                        yield from feed(decode_chunk(spec, batch_topics, batch_raw, batch_log))
                         batch_topics, batch_raw, batch_log = [], [], []
                         if progress is not None:
                             progress.advance(done)
                             done = 0
             if batch_topics:
-                yield from process(batch_topics, batch_raw, batch_log)
+                yield from feed(decode_chunk(spec, batch_topics, batch_raw, batch_log))
         if progress is not None:
             progress.advance(done)
         tail: list[Record] = []
@@ -423,7 +417,8 @@ class _Feeder:
         """The decoded chunks of the bag: from a reader process beside this one for long bags (see
         READER_PROCESS_MESSAGES), else read and decoded here."""
         reader: ReaderProcess | None = None
-        if _reader_process_allowed and self.plan.read_count >= READER_PROCESS_MESSAGES:
+        if (_reader_process_allowed and not self.per_message
+                and self.plan.read_count >= READER_PROCESS_MESSAGES):
             try:
                 reader = ReaderProcess(self.plan.bag, self.spec, CHUNK_MESSAGES)
             except (OSError, AssertionError):   # cannot start a process here: read in this one
@@ -433,10 +428,6 @@ class _Feeder:
             return
         with reader:
             yield reader
-
-    def _process(self, topics: list[str], raws: list[bytes], logs: list[int]) -> Iterator[list[Record]]:
-        """One chunk of raw messages: decoded, then fed (:meth:`_feed`)."""
-        yield from self._feed(decode_chunk(self.spec, topics, raws, logs))
 
     def _feed(self, decoded: DecodedChunk) -> Iterator[list[Record]]:
         """One decoded chunk, fed in slices of <= SLICE_NS of log time (see the class docstring)."""
@@ -600,77 +591,32 @@ class _Feeder:
         raise AssertionError(f'a marker frame of shape {pts.shape} was accepted')
 
     # ----------------------------------------------------------------- message by message (reference)
-    def _decode(self, topics: list[str], raws: list[bytes], logs: list[int]) -> tuple[
-            list[int], list[int], list[Any]]:
-        """Per message: code (_MARKERS/_LOAD/_REFERENCE/_MALFORMED), stamp (ns), value."""
-        n = len(topics)
-        codes = [0] * n
-        stamps = [0] * n
-        values: list[Any] = [None] * n
-        groups: dict[str, list[int]] = defaultdict(list)
-        for i, topic in enumerate(topics):
-            groups[topic].append(i)
-        kinds = self.plan.kinds
-        for topic, idx in groups.items():
-            kind = kinds[topic]
-            raws_t = [raws[i] for i in idx]
-            if kind == _LOAD:
-                st, fz, bad = bulk.wrench_fz_many(raws_t)
-                for i, s, v in zip(idx, st.tolist(), fz.tolist()):
-                    codes[i], stamps[i], values[i] = _LOAD, s, v
-                for j, reason in bad:
-                    codes[idx[j]], stamps[idx[j]], values[idx[j]] = _MALFORMED, logs[idx[j]], reason
-            elif kind == _MARKERS and self.plan.markers_type == wire.POINTCLOUD2:
-                st, xyz, bad = bulk.pointcloud_xyz_many(raws_t)
-                for i, s, v in zip(idx, st.tolist(), xyz):
-                    codes[i], stamps[i], values[i] = _MARKERS, s, v
-                for j, reason in bad:
-                    codes[idx[j]], stamps[idx[j]], values[idx[j]] = _MALFORMED, logs[idx[j]], reason
-            else:
-                names = tuple(self.cfg.markers.markers)
-                for i in idx:
-                    try:
-                        if kind == _MARKERS:
-                            s, pts = wire.decode_marker_array(raws[i], names)
-                            codes[i], stamps[i], values[i] = _MARKERS, s, pts
-                        else:
-                            ev = wire.decode_event(raws[i])
-                            codes[i], stamps[i], values[i] = _REFERENCE, ev.stamp_ns, ev
-                    except InputError as err:
-                        codes[i], stamps[i], values[i] = _MALFORMED, logs[i], str(err)
-        return codes, stamps, values
-
-    def _process_per_message(self, topics: list[str], raws: list[bytes],
-                             logs: list[int]) -> Iterator[list[Record]]:
-        codes, stamps, values = self._decode(topics, raws, logs)
+    def _feed_per_message(self, decoded: DecodedChunk) -> Iterator[list[Record]]:
+        """One decoded chunk, message by message in bag order (the reference the tests compare with)."""
+        loads = decoded.loads
         if self.tap is not None:
-            per_topic: dict[str, list[int]] = defaultdict(list)
-            first: int | None = None
-            for topic, code, stamp in zip(topics, codes, stamps):
-                if code == _LOAD:
-                    per_topic[topic].append(stamp)
-                    if first is None:
-                        first = stamp
-            self.tap(first, {t: np.array(s, dtype=np.int64) for t, s in per_topic.items()})
+            first = min(((int(p[0]), int(st[0])) for p, st, _f in loads.values() if len(p)), default=None)
+            self.tap(None if first is None else first[1], {t: st for t, (_p, st, _f) in loads.items()})
+        values = {t: (st.tolist(), fz.tolist()) for t, (_p, st, fz) in loads.items()}
+        marker_stamps = decoded.marker_stamps.tolist()
         pipe = self.pipe
-        add_load, add_markers = pipe.add_load, pipe.add_markers
-        for i, code in enumerate(codes):
+        for p, (code, i) in enumerate(zip(decoded.what.tolist(), decoded.index.tolist())):
+            topic = decoded.topics[p]
             if code == _LOAD:
-                out = add_load(topics[i], stamps[i], values[i])
-            elif code == _MARKERS:
-                try:
-                    out = add_markers(stamps[i], values[i])
-                except InputError as err:
-                    if not self.frames_ok:  # the very first frame: the bag does not fit the marker set
-                        raise BagError(f'{self.plan.bag}: {topics[i]}: {_one_line(err)} (wrong marker set? '
-                                       f'see marker_set / markers.names)') from None
-                    out = self._malformed(topics[i], logs[i], str(err))
-                else:
-                    self.frames_ok += 1
-            elif code == _REFERENCE:
-                out = pipe.add_reference_event(values[i])
+                stl, fzl = values[topic]
+                out = pipe.add_load(topic, stl[i], fzl[i])
+            elif code == _MARKERS:   # a frame of the marker set's width
+                assert decoded.marker_xyz is not None
+                out = pipe.add_markers(marker_stamps[i], decoded.marker_xyz[i])
+                self.frames_ok += 1
             else:
-                out = self._malformed(topics[i], stamps[i], values[i])
+                kind, value = decoded.singles[i]
+                if kind == _MALFORMED:
+                    out = self._malformed(*value)
+                elif kind == _REFERENCE:
+                    out = pipe.add_reference_event(value)
+                else:   # a frame of another width: the pipeline rejects it
+                    out = self._odd_frame(*value)
             if out:
                 yield out
 
