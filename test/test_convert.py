@@ -497,6 +497,16 @@ def test_bad_params_files(tmp_path: Path, small_bags: dict[str, Path]) -> None:
     assert 'body_mass_kg' in line and str(convert.params_beside(bare)) in line
 
 
+def test_bag_of_another_marker_set(tmp_path: Path, small_bags: dict[str, Path]) -> None:
+    """Frames whose point count does not fit the configured marker set: one line naming it, no OUT."""
+    params = tmp_path / 'pig.yaml'
+    beside = yaml.safe_load(convert.params_beside(small_bags['mcap']).read_text())['/**']['ros__parameters']
+    params.write_text(yaml.safe_dump({'/**': {'ros__parameters': {**beside, 'marker_set': 'plug_in_gait'}}}))
+    out = tmp_path / 'out'
+    line = _assert_failed(*_run(small_bags['mcap'], '-o', out, '--params', params)[::2], out)
+    assert 'wrong marker set?' in line and 'plug_in_gait' in line
+
+
 def test_bad_arguments_are_one_line(tmp_path: Path, small_bags: dict[str, Path]) -> None:
     out = tmp_path / 'out'
     for args in ([small_bags['mcap']], [small_bags['mcap'], '-o', out, '--storage', 'zip'],
@@ -618,7 +628,7 @@ def test_runs_without_rclpy(tmp_path: Path, small_bags: dict[str, Path]) -> None
 
 
 def test_no_rclpy_import_in_the_converter_modules() -> None:
-    for module in ('convert.py', 'bulk.py', 'bagio.py', 'wire.py'):
+    for module in ('convert.py', 'bulk.py', 'bagio.py', 'wire.py', 'chunk_decode.py', 'mcap_fast.py'):
         tree = ast.parse((REPO / 'ballistic_ros' / module).read_text())
         for node in ast.walk(tree):
             names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
