@@ -150,3 +150,37 @@ def test_axis_quaternion_rotates_z_onto_the_axis() -> None:
         # rotate (0, 0, 1) by q
         v = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
         np.testing.assert_allclose(v, a, atol=1e-12)
+
+
+@pytest.mark.parametrize("marker_set", ["sagittal14", "plug_in_gait", "plug_in_gait_lower", "opensim_gait2354"])
+def test_evaluate_array_rows_are_the_evaluated_points(marker_set: str) -> None:
+    """MarkerSet.evaluate_array (what SegmentModel gathers from) holds, row slots[name], exactly the point
+    the expression defines (evaluated one by one here, with the registered functions); aliases share a row."""
+    from ballistic_ros.core.markerset import _FUNCTIONS
+    cfg = _cfg(marker_set=marker_set)
+    ms = cfg.markers
+    rng = np.random.default_rng(5)
+    xyz = rng.normal(size=(4, len(ms.markers), 3)) + np.array([0.0, 0.0, 1.0])
+    xyz[1, 0] = np.nan                     # a missing marker propagates as NaN
+    rows = ms.evaluate_array(xyz, cfg.subject_measurements)
+    want: dict[str, np.ndarray] = {m: xyz[:, i] for i, m in enumerate(ms.markers)}
+    for name in ms._order:
+        ex = ms._parsed[name]
+        if ex.func is None:
+            want[name] = want[ex.args[0]]
+            assert ms.slots[name] == ms.slots[ex.args[0]]
+            continue
+        args = [a if isinstance(a, float) else (a if (a in ms.words and a not in want) else want[a]) for a in ex.args]
+        want[name] = _FUNCTIONS[ex.func](args, cfg.subject_measurements)
+    assert set(ms.slots) == set(want)
+    for name, value in want.items():
+        np.testing.assert_array_equal(rows[:, ms.slots[name]], value, err_msg=name)
+    assert set(ms.evaluate(xyz, cfg.subject_measurements)) == set(want)
+
+
+@pytest.mark.parametrize("count", [2, 3, 4])
+def test_mean_point_equals_numpy_mean_bit_for_bit(count: int) -> None:
+    from ballistic_ros.core.markerset import _FUNCTIONS
+    rng = np.random.default_rng(count)
+    pts = [rng.normal(size=(50, 3)) * 10.0 ** rng.integers(-3, 3) for _ in range(count)]
+    np.testing.assert_array_equal(_FUNCTIONS["mean"](pts, {}), np.mean(np.stack(pts), axis=0))

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
@@ -36,7 +37,10 @@ def _mean(args: Sequence[Arg], ctx: Mapping[str, float]) -> np.ndarray:
     pts = [a for a in args if isinstance(a, np.ndarray)]
     if len(pts) != len(args) or len(pts) < 2:
         raise ConfigError("mean(): expected two or more points")
-    return np.mean(np.stack(pts), axis=0)
+    total = pts[0] + pts[1]
+    for p in pts[2:]:        # left to right, as np.mean(np.stack(pts), axis=0) adds them
+        total = total + p
+    return total / len(pts)
 
 
 @register_function("lerp")
@@ -159,22 +163,53 @@ class MarkerSet:
             raise ConfigError(f"markers.approximations: unknown segments {', '.join(bad)}")
         return cls(name, markers, dict(points), segs, tuple(approximations), words, tuple(order), parsed)
 
-    def evaluate(self, xyz: np.ndarray, ctx: Mapping[str, float] | None = None) -> dict[str, np.ndarray]:
-        """All markers and points as (..., 3) arrays from markers xyz (..., N, 3)."""
+    @cached_property
+    def slots(self) -> Mapping[str, int]:
+        """Row of every marker and point in :meth:`evaluate_array`'s output: markers first, in
+        their order; a point that is another name's alias shares that name's row."""
+        return self._plan[0]
+
+    @cached_property
+    def _plan(self) -> tuple[dict[str, int], int, tuple[tuple[int, str, tuple[Any, ...]], ...]]:
+        """(slots, row count, steps): each step writes row ``slot`` = func(args), an arg being a row
+        index (int), a number (float) or a word (str)."""
+        slots = {m: i for i, m in enumerate(self.markers)}
+        rows = len(self.markers)
+        steps: list[tuple[int, str, tuple[Any, ...]]] = []
+        for p in self._order:
+            ex = self._parsed[p]
+            if ex.func is None:
+                slots[p] = slots[ex.args[0]]
+                continue
+            args = tuple(a if isinstance(a, float) else (a if (a in self.words and a not in slots) else slots[a])
+                         for a in ex.args)
+            slots[p] = rows
+            steps.append((rows, ex.func, args))
+            rows += 1
+        return slots, rows, tuple(steps)
+
+    def evaluate_array(self, xyz: np.ndarray, ctx: Mapping[str, float] | None = None) -> np.ndarray:
+        """All markers and points (..., R, 3), row :attr:`slots`\[name], from markers xyz (..., N, 3).
+
+        One array instead of a dict of arrays, so callers gather segment ends and joints with one
+        index each (the live nodes evaluate one frame at a time)."""
         xyz = np.asarray(xyz, dtype=float)
         if xyz.shape[-2:] != (len(self.markers), 3):
             raise ValueError(f"expected (..., {len(self.markers)}, 3) markers, got {xyz.shape}")
         ctx = ctx or {}
-        values: dict[str, np.ndarray] = {m: xyz[..., i, :] for i, m in enumerate(self.markers)}
-        for p in self._order:
-            ex = self._parsed[p]
-            if ex.func is None:
-                values[p] = values[ex.args[0]]
-                continue
-            args = [a if isinstance(a, float) else (a if (a in self.words and a not in values) else values[a])
-                    for a in ex.args]
-            values[p] = np.asarray(_FUNCTIONS[ex.func](args, ctx), dtype=float)
-        return values
+        _slots, rows, steps = self._plan
+        out = np.empty(xyz.shape[:-2] + (rows, 3))
+        out[..., :len(self.markers), :] = xyz
+        for slot, func, spec in steps:
+            args = [out[..., a, :] if isinstance(a, int) else a for a in spec]
+            out[..., slot, :] = _FUNCTIONS[func](args, ctx)
+        return out
+
+    def evaluate(self, xyz: np.ndarray, ctx: Mapping[str, float] | None = None) -> dict[str, np.ndarray]:
+        """All markers and points as (..., 3) arrays from markers xyz (..., N, 3) (views of
+        :meth:`evaluate_array`)."""
+        values = self.evaluate_array(xyz, ctx)
+        return {name: values[..., slot, :] for name, slot in self.slots.items()}
 
     def dependencies(self, name: str) -> set[str]:
         """The markers a point or segment endpoint depends on (for missing-marker reports)."""

@@ -25,9 +25,9 @@ _AXIS_SIGN = {"hat": 1.0, "thigh_l": -1.0, "shank_l": -1.0, "foot_l": 1.0,
 def clean_markers(xyz: np.ndarray) -> np.ndarray:
     """Copy of markers (..., N, 3) with missing ones as NaN: any NaN, or exactly (0,0,0)."""
     out = np.array(xyz, dtype=float)
-    zero = np.all(out == 0.0, axis=-1)
-    out[zero] = np.nan
-    out[np.any(~np.isfinite(out), axis=-1)] = np.nan
+    # ufunc reductions rather than np.all/np.any: the same values, less overhead per live frame
+    missing = _all(out == 0.0, axis=-1) | ~_all(np.isfinite(out), axis=-1)
+    out[missing] = np.nan
     return out
 
 
@@ -45,6 +45,8 @@ def axis_to_quaternion(axis: np.ndarray) -> np.ndarray:
     norm = np.linalg.norm(q, axis=-1, keepdims=True)
     return q / norm
 
+
+_all = np.logical_and.reduce
 
 #: The issues of a frame without any (shared: never appended to).
 _NO_ISSUES: list[QualityIssue] = []
@@ -81,6 +83,12 @@ class SegmentModel:
         #: Markers the segments and joints depend on (others may be missing freely).
         self.needed = tuple(m for m in self.markers.markers if m in needed)
         self._needed_idx = np.array([self.markers.markers.index(m) for m in self.needed])
+        rows = self.markers.slots   # rows of MarkerSet.evaluate_array
+        self._origin_rows = np.array([rows[self.markers.segments[s][0]] for s in SEGMENT_NAMES])
+        self._end_rows = np.array([rows[self.markers.segments[s][1]] for s in SEGMENT_NAMES])
+        self._joint_rows = np.array([rows[j] for j in JOINT_NAMES])
+        self._com_fraction_col = self.com_fraction[:, None]
+        self._axis_sign_col = self.axis_sign[:, None]
         self._missing_since: dict[str, int] = {}
         self._reported: set[str] = set()
         self._max_gap_ns = int(round(cfg.max_interpolate_s * NS_PER_S))
@@ -97,16 +105,14 @@ class SegmentModel:
 
     def _geometry(self, clean: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`compute` on markers already through clean_markers."""
-        pts = self.markers.evaluate(clean, self.cfg.subject_measurements)
-        origin = np.stack([pts[self.markers.segments[s][0]] for s in SEGMENT_NAMES], axis=-2)
-        end = np.stack([pts[self.markers.segments[s][1]] for s in SEGMENT_NAMES], axis=-2)
-        vec = end - origin
-        seg_com = origin + self.com_fraction[:, None] * vec
-        length = np.linalg.norm(vec, axis=-1, keepdims=True)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            seg_axis = self.axis_sign[:, None] * vec / length
-        seg_axis[np.broadcast_to(length == 0, seg_axis.shape)] = np.nan
-        joints = np.stack([pts[j] for j in JOINT_NAMES], axis=-2)
+        pts = self.markers.evaluate_array(clean, self.cfg.subject_measurements)
+        origin = pts.take(self._origin_rows, axis=-2)
+        vec = pts.take(self._end_rows, axis=-2) - origin
+        seg_com = origin + self._com_fraction_col * vec
+        length = np.sqrt(np.add.reduce(vec * vec, axis=-1, keepdims=True))   # as np.linalg.norm computes it
+        seg_axis = np.full(vec.shape, np.nan)   # NaN where the length is 0 (coincident ends)
+        np.divide(self._axis_sign_col * vec, length, out=seg_axis, where=length != 0)
+        joints = pts.take(self._joint_rows, axis=-2)
         return seg_com, seg_axis, joints
 
     def body_com(self, seg_com: np.ndarray) -> np.ndarray:
@@ -146,7 +152,7 @@ class SegmentModel:
             return SegmentBatch([], [], empty, empty.copy(), np.zeros((0, len(JOINT_NAMES), 3)))
         clean = clean_markers(xyz)   # a missing marker is all NaN from here on
         seg_com, seg_axis, joints = self._geometry(clean)
-        missing = ~np.all(np.isfinite(clean[:, self._needed_idx]), axis=-1)   # (T, n_needed)
+        missing = np.isnan(clean.take(self._needed_idx, axis=1)[..., 0])   # (T, n_needed): rows are all NaN
         any_missing = missing.any(axis=1).tolist()
         names = self.needed
         frames: list[SegmentFrame] = []
