@@ -232,3 +232,27 @@ def test_gap_filler_streaming_equals_batch() -> None:
         np.testing.assert_array_equal(flags_s, flags_b)
         np.testing.assert_array_equal(filled_s, filled_b)  # bit-identical, NaN included
         assert (flags_b.sum() > 0) == (limit > 0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_push_many_in_any_chunks_equals_push_row_by_row(seed: int) -> None:
+    """push_many takes two ways to the NaN outputs (chunks with and without bad rows); in chunks of any size,
+    empty ones and ones straddling the warm-up included, it gives push's outputs to the bit."""
+    rng = np.random.default_rng(seed)
+    design = LowpassDesign(100.0, 10.0, 0.15)
+    x = _with_gaps(rng, 400, 3)
+    x[rng.integers(0, 400, size=5)] = np.nan          # whole bad rows too
+    one = FixedLagFilter(design, 3)
+    outs = [o for o in (one.push(r) for r in x) if o is not None]
+    pos_1 = np.array([o[0] for o in outs])
+    vel_1 = np.array([o[1] for o in outs])
+    many = FixedLagFilter(design, 3)
+    cuts = np.sort(rng.integers(0, len(x), size=40))
+    chunks = np.split(x, cuts)                        # some empty, some long
+    got = [many.push_many(c) for c in chunks]
+    pos_m = np.concatenate([g[0] for g in got])
+    vel_m = np.concatenate([g[1] for g in got])
+    assert np.isnan(pos_1).any() and np.isfinite(pos_1).sum() > 200
+    np.testing.assert_array_equal(pos_m, pos_1)
+    np.testing.assert_array_equal(vel_m, vel_1)
+    assert many.owed == one.owed

@@ -190,7 +190,7 @@ class ComEstimator:
         count = len(self._p_rows)
         if count == 0:
             return
-        pos, vel = self._filter.push_many(np.stack(self._p_rows))
+        pos, vel = self._filter.push_many(self._p_rows)   # it stacks (copies) the rows itself
         self._meta.extend(zip(self._p_stamp, self._p_interp))
         frames_of = self._p_frame[count - len(pos):]
         self._clear_pushes()
@@ -204,7 +204,7 @@ class ComEstimator:
         com, com_v = pos[:, 0:3], vel[:, 0:3]
         rel_l, rel_lv = com - pos[:, 3:6], com_v - vel[:, 3:6]
         rel_r, rel_rv = com - pos[:, 6:9], com_v - vel[:, 6:9]
-        valid = np.all(np.isfinite(com), axis=1).tolist()
+        valid = np.logical_and.reduce(np.isfinite(com), axis=1).tolist()
         popleft = self._meta.popleft
         flat: list[ComSample] = []
         issues: list[QualityIssue]

@@ -9,12 +9,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Sequence
 
 import numpy as np
-from numpy.lib.stride_tricks import as_strided, sliding_window_view
+from numpy.lib.stride_tricks import sliding_window_view
 from scipy import signal
 
 from .errors import ConfigError, InputError
+
+#: np.all as the bare ufunc reduction (same result, without np.all's wrapper cost at one row per call).
+_all = np.logical_and.reduce
 
 #: Window of the windowed-sinc design (Hamming: ~53 dB stop band, Oppenheim & Schafer table 7.2).
 WINDOW = "hamming"
@@ -204,7 +208,7 @@ class FixedLagFilter:
         pos, vel = self.push_many(row[None])
         return (pos[0], vel[0]) if len(pos) else None
 
-    def push_many(self, rows: np.ndarray) -> FilterOutput:
+    def push_many(self, rows: np.ndarray | Sequence[np.ndarray]) -> FilterOutput:
         """Add rows (Q, C) in order; return the (pos, vel) outputs (R, C) that became available, oldest
         first: one per push from the `lag_samples`-th of the stream on (R = Q once the filter is full)."""
         rows = np.array(rows, dtype=float)   # a copy: bad rows are zeroed in it
@@ -212,26 +216,39 @@ class FixedLagFilter:
             raise InputError(f"filter samples must have shape (Q, {self.channels}), got {rows.shape}")
         count = len(rows)
         n0 = self._pushed
-        bad = ~np.all(np.isfinite(rows), axis=1)
-        rows[bad] = 0.0
+        bad = ~_all(np.isfinite(rows), axis=1)
+        any_bad = bool(bad.any())
+        if any_bad:
+            rows[bad] = 0.0
         width = self._width
         hist = np.concatenate([self._hist, rows])       # hist[j] is push n0 - (width - 1) + j
         self._hist = hist[count:].copy()
-        idx = np.arange(n0, n0 + count)
-        last_bad = np.maximum(np.maximum.accumulate(np.where(bad, idx, -1)), self._last_bad)
-        if count:
-            self._last_bad = int(last_bad[-1])
-        self._pushed = n0 + count
         first = min(count, max(0, self.lag_samples - n0))   # the first push that emits an output
+        self._pushed = n0 + count
         self._emitted += count - first
-        windows = as_strided(hist, shape=(count, width, self.channels),
-                             strides=(hist.strides[0],) + hist.strides, writeable=False)[first:]
+        # windows[r] = hist[first + r : first + r + width] (a strided view; np.ndarray is as_strided
+        # without its Python overhead, which dominates at one row per call)
+        windows = np.ndarray((count - first, width, self.channels), hist.dtype, hist,
+                             hist.strides[0] * first, (hist.strides[0],) + hist.strides)
         pos = self._pos_rev @ windows
         vel = self._vel_rev @ windows
-        oldest = idx[first:] - width + 1
-        nan = (oldest < 0) | (last_bad[first:] >= oldest)
-        pos[nan] = np.nan
-        vel[nan] = np.nan
+        # An output is NaN when its window starts before the stream or holds a bad row: window r starts
+        # at push n0 + first + r - (width - 1), and the newest bad push at or before its end is
+        # last_bad[r].
+        oldest0 = n0 + first - width + 1
+        if any_bad:
+            idx = np.arange(n0, n0 + count)
+            last_bad = np.maximum(np.maximum.accumulate(np.where(bad, idx, -1)), self._last_bad)
+            self._last_bad = int(last_bad[-1])
+            oldest = idx[first:] - width + 1
+            nan = (oldest < 0) | (last_bad[first:] >= oldest)
+            pos[nan] = np.nan
+            vel[nan] = np.nan
+        else:   # last_bad is self._last_bad throughout: the NaN outputs are a prefix
+            stale = min(len(pos), max(0, max(-1, self._last_bad) - oldest0 + 1))
+            if stale:
+                pos[:stale] = np.nan
+                vel[:stale] = np.nan
         return pos, vel
 
     def flush(self) -> list[FilterOutput]:
@@ -242,7 +259,7 @@ class FixedLagFilter:
 
 
 def _missing(row: np.ndarray) -> bool:
-    return not bool(np.all(np.isfinite(row)))
+    return not _all(np.isfinite(row))
 
 
 class GapFiller:
