@@ -35,7 +35,7 @@ from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from itertools import islice
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from rosbags.interfaces import (
@@ -260,13 +260,54 @@ class _Cdr:
         return tuple(float(v) for v in self._take(f'{count}d', 8 * count, 8))
 
 
+class _CloudLayout(NamedTuple):
+    """Where a PointCloud2's points are, and the bytes that fix it (see decode_pointcloud_xyz)."""
+    size: int
+    head: bytes
+    middle: bytes
+    data_at: int
+    stamp: struct.Struct
+    frame_id: str
+    n: int
+    point_step: int
+    dtype: np.dtype
+
+
+_last_cloud_layout: _CloudLayout | None = None
+
+
 def decode_pointcloud_xyz(raw: bytes | bytearray | memoryview) -> tuple[int, str, np.ndarray]:
     """Decode a serialized PointCloud2 into ``(stamp_ns, frame_id, xyz)``, xyz (N, 3) float64.
 
     Requires fields x, y, z as FLOAT32 at offsets 0, 4, 8 (more fields may follow and are ignored;
     point_step >= 12); N = height * width. Raises :class:`InputError` otherwise, or when truncated.
+
+    A message laid out like the previous one (the same bytes from frame_id to the data length, and
+    the same size) reuses its parsed layout: a marker stream repeats everything but stamp and data.
     """
-    cdr = _Cdr(raw, 'PointCloud2')
+    global _last_cloud_layout
+    buf = raw if type(raw) is bytes else bytes(raw)
+    layout = _last_cloud_layout
+    if (layout is not None and len(buf) == layout.size and buf[:4] == layout.head
+            and buf[12 : layout.data_at] == layout.middle):
+        sec, nsec = layout.stamp.unpack_from(buf, 4)
+        return sec * NS_PER_S + nsec, layout.frame_id, _cloud_points(buf, layout)
+    stamp, frame_id, layout = _parse_pointcloud(buf)
+    if layout.n == 0:
+        return stamp, frame_id, np.empty((0, 3), dtype=np.float64)
+    _last_cloud_layout = layout
+    return stamp, frame_id, _cloud_points(buf, layout)
+
+
+def _cloud_points(buf: bytes, layout: _CloudLayout) -> np.ndarray:
+    view = np.ndarray(shape=(layout.n, 3), dtype=layout.dtype, buffer=buf, offset=layout.data_at,
+                      strides=(layout.point_step, 4))
+    return view.astype(np.float64)
+
+
+def _parse_pointcloud(buf: bytes) -> tuple[int, str, _CloudLayout]:
+    """Full parse and checks of a PointCloud2: (stamp_ns, frame_id, layout)."""
+    cdr = _Cdr(buf, 'PointCloud2')
     stamp = cdr.stamp_ns()
     frame_id = cdr.string()
     height = cdr.u32()
@@ -298,16 +339,10 @@ def decode_pointcloud_xyz(raw: bytes | bytearray | memoryview) -> tuple[int, str
     if n and (n - 1) * point_step + 12 > len(data):
         msg = f'PointCloud2 data holds {len(data)} bytes, {height}x{width} points need {n * point_step}'
         raise InputError(msg)
-    if n == 0:
-        return stamp, frame_id, np.empty((0, 3), dtype=np.float64)
-    view = np.ndarray(
-        shape=(n, 3),
-        dtype=np.dtype('>f4' if bigendian else '<f4'),
-        buffer=data,
-        offset=0,
-        strides=(point_step, 4),
-    )
-    return stamp, frame_id, view.astype(np.float64)
+    data_at = 4 + cdr.pos - len(data)
+    layout = _CloudLayout(len(buf), buf[:4], buf[12:data_at], data_at, struct.Struct(cdr.end + 'iI'),
+                          frame_id, n, point_step, np.dtype('>f4' if bigendian else '<f4'))
+    return stamp, frame_id, layout
 
 
 def decode_wrench_fz(raw: bytes | bytearray | memoryview) -> tuple[int, str, float]:

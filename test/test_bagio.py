@@ -312,3 +312,41 @@ def test_sqlite_file_that_is_not_a_database(tmp_path: Path) -> None:
     with pytest.raises(sqlite3.DatabaseError):  # sanity: the file really is broken
         sqlite3.connect(db).execute('select * from messages').fetchall()
     _assert_one_line_bag_error(path)
+
+
+def test_pointcloud_layout_reuse_never_trusts_a_changed_layout() -> None:
+    """decode_pointcloud_xyz reuses the previous cloud's parsed layout: the result must be that of a full
+    parse whatever came before (same-size clouds with other fields, frame ids or endianness included)."""
+    store = bagio.default_typestore()
+    pts = np.arange(12, dtype=np.float64).reshape(4, 3) / 3
+    good = bagio.encode_pointcloud_xyz(T0, pts)
+    # The same size and stamp but y and x swapped: only the fields block differs.
+    swapped = bytes(store.serialize_cdr(
+        _pointcloud(store, [('y', 0, 7), ('x', 4, 7), ('z', 8, 7)], 12, pts.astype('<f4').tobytes(), 4),
+        bagio.POINTCLOUD2))
+    other_frame = bagio.encode_pointcloud_xyz(T0 + 1, pts, frame_id='mocaq')   # same length, other id
+    big = bytes(store.serialize_cdr(
+        _pointcloud(store, [('x', 0, 7), ('y', 4, 7), ('z', 8, 7)], 12, pts.astype('<f4').tobytes(), 4),
+        bagio.POINTCLOUD2, little_endian=False))
+    expect = pts.astype(np.float32).astype(np.float64)
+    for _ in range(2):
+        stamp, frame, xyz = bagio.decode_pointcloud_xyz(good)
+        assert (stamp, frame) == (T0, 'mocap')
+        np.testing.assert_array_equal(xyz, expect)
+        assert len(swapped) == len(good)
+        with pytest.raises(InputError, match='needs fields'):
+            bagio.decode_pointcloud_xyz(swapped)
+        np.testing.assert_array_equal(bagio.decode_pointcloud_xyz(good)[2], expect)
+        assert bagio.decode_pointcloud_xyz(other_frame)[:2] == (T0 + 1, 'mocaq')
+        stamp, frame, xyz = bagio.decode_pointcloud_xyz(big)
+        assert (stamp, frame) == (12_000_000_345, 'mocap')
+        np.testing.assert_array_equal(xyz, expect)
+        # A later stamp and other data in the reused layout.
+        later = bagio.encode_pointcloud_xyz(T0 + 10**9, pts + 1)
+        bagio.decode_pointcloud_xyz(later)
+        stamp, _, xyz = bagio.decode_pointcloud_xyz(bagio.encode_pointcloud_xyz(T0 + 2 * 10**9, pts * 2))
+        assert stamp == T0 + 2 * 10**9
+        np.testing.assert_array_equal(xyz, (pts * 2).astype(np.float32).astype(np.float64))
+        # A truncated copy of a good cloud is not the same size: a full parse, an InputError.
+        with pytest.raises(InputError):
+            bagio.decode_pointcloud_xyz(good[:-8])
