@@ -40,6 +40,10 @@ What it measures, in one run (every process is ours, started by pid and stopped 
    NaN at a measured stamp also counts (the estimator fills a frame that never reached it). CPU per process
    = utime + stime from /proc/<pid>/stat over the measured window, in % of one core.
 
+   Then, in the benchmark's own process, the **node work** per frame of marker_ingest's and com_estimator's
+   marker callbacks (decode, core, encode; no DDS) for the same frames, against the CPU a relay process
+   spent per message in the same run (its CPU % / rate).
+
 2. **Replay headroom**: ``bag_play bags/demo --rate R`` through the four nodes as separate processes
    (``bags/demo.yaml``), R in ``--replay-rates`` (5 10 20 40 80) plus 1 as the reference; fresh node
    processes for every R. Counts ``/ballistic/steps`` and ``/ballistic/com`` at a subscriber and compares them
@@ -92,6 +96,9 @@ SAGITTAL14 = ('L_EAR', 'L_SHO', 'L_GTR', 'L_KNE', 'L_ANK', 'L_HEE', 'L_TOE',
               'R_EAR', 'R_SHO', 'R_GTR', 'R_KNE', 'R_ANK', 'R_HEE', 'R_TOE')
 QOS_DEPTH = 1000
 WARMUP_S = 1.0
+#: A relay (the floor) whose worst latency exceeds this stalled (seen about once in ten runs here: p99 of
+#: 0.2-0.6 s while its usual max is 2-5 ms); it is measured again rather than used as the floor (ms).
+RELAY_STALL_MS = 50.0
 #: diagnostics only (env BENCH_PROBE=/ballistic/segments,...): the measuring subscriber also records these
 PROBE_TOPICS = [t for t in os.environ.get('BENCH_PROBE', '').split(',') if t]
 STARTUP_TIMEOUT_S = 40.0
@@ -818,6 +825,10 @@ def latency_run(rate: float, n_markers: int, mode: str, seconds: float, frames_f
     lateness = np.array([late[int(s)] for s in stamps[good]], dtype=np.int64)
     run.lat_ms, run.net_ms, run.from_send_ms = _stats(lat), _stats(net), _stats(net - lateness)
     run.pub_late_ms = _stats(np.array(pubd['late_ns']))
+    if mode == 'relay' and run.net_ms['max'] > RELAY_STALL_MS:
+        run.ok = False   # the floor itself stalled: a ratio against it would mean nothing (best_of retries)
+        run.error = (f'relay stalled (max {run.net_ms["max"]:.0f} ms, p99 {run.net_ms["p99"]:.1f} ms): '
+                     f'not a valid floor')
     return run
 
 
@@ -1003,6 +1014,57 @@ def print_latency_table(runs: list[Run]) -> list[dict[str, Any]]:
     return summary
 
 
+def node_work(frames: np.ndarray, rate: float, params: Path, passes: int = 3) -> dict[str, float]:
+    """Per-frame work of the two nodes' marker callbacks, in this process, without DDS (µs, median of
+    ``passes`` passes over the frames): marker_ingest = PointCloud2 decode + SegmentModel.frame + the two
+    PoseArray encodes; com_estimator = the pairing stamps + decode + ComEstimator.add + stance label + COM
+    encode. The same calls in the same order as nodes/marker_ingest.py and nodes/com_estimator.py make."""
+    from ballistic_ros import bagio, wire
+    from ballistic_ros.core.com import ComEstimator, StanceTracker
+    from ballistic_ros.core.config import load_config
+    from ballistic_ros.core.segments import SegmentModel
+    cfg = load_config([params])
+    stamps = [int(round(i * NS / rate)) + NS for i in range(len(frames))]
+    clouds = [bagio.encode_pointcloud_xyz(s, x) for s, x in zip(stamps, frames)]
+    clock = time.perf_counter
+    ingest_us: list[float] = []
+    com_us: list[float] = []
+    for _ in range(passes):
+        model, estimator, stance = SegmentModel(cfg), ComEstimator(cfg), StanceTracker(cfg)
+        t_ingest = t_com = 0.0
+        for raw in clouds:
+            t0 = clock()
+            stamp, _frame_id, xyz = wire.decode_pointcloud_xyz(raw)
+            frame, _issues = model.frame(stamp, xyz)
+            seg_raw, joints_raw = wire.encode_segments(frame), wire.encode_joints(frame)
+            t1 = clock()
+            wire.pose_array_stamp(seg_raw), wire.pose_array_stamp(joints_raw)
+            samples, _issues = estimator.add(wire.decode_segment_frame(seg_raw, joints_raw))
+            for s in samples:
+                wire.encode_com(s, *stance.label(s))
+            t2 = clock()
+            t_ingest += t1 - t0
+            t_com += t2 - t1
+        ingest_us.append(t_ingest / len(clouds) * 1e6)
+        com_us.append(t_com / len(clouds) * 1e6)
+    return {'marker_ingest_us': float(np.median(ingest_us)), 'com_estimator_us': float(np.median(com_us))}
+
+
+def print_node_work(work: list[dict[str, Any]], runs: list[Run]) -> None:
+    """Node work per frame against the named baseline of the same run: the CPU a relay process spent per
+    message (receive + publish, rclpy and DDS), from its CPU % over the measured window."""
+    print('\nNode work per marker frame (in-process, no DDS; median of 3 passes) against a relay hop\'s CPU per '
+          'message in this run\n(relay process CPU % / rate: rclpy + DDS receive and publish of one message):')
+    for w in work:
+        relay = [r for r in runs if r.ok and r.mode == 'relay' and (r.rate, r.markers) == (w['rate'], w['markers'])]
+        hop_us = (float(np.mean([v for k, v in relay[0].cpu_pct.items() if k.startswith('relay')])) / 100.0
+                  / w['rate'] * 1e6) if relay else float('nan')
+        w['relay_hop_cpu_us'] = hop_us
+        print(f'  {w["rate"]:>6g} Hz {w["markers"]:>2} markers: marker_ingest {w["marker_ingest_us"]:6.1f} us '
+              f'({w["marker_ingest_us"] / hop_us:.2f} x a relay hop), com_estimator {w["com_estimator_us"]:6.1f} us '
+              f'({w["com_estimator_us"] / hop_us:.2f} x); relay hop {hop_us:.0f} us')
+
+
 def print_replay_table(reps: list[Replay], offline_steps: int, offline_com: int) -> float:
     print(f'\nReplay headroom: bag_play bags/demo --rate R -> 4 nodes (separate processes). Offline: '
           f'{offline_steps} steps, {offline_com} COM samples expected live (offline minus the K+1 a flush releases).')
@@ -1127,6 +1189,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f'markers: {results["marker_source"]}')
             results['latency'] = [r.__dict__ for r in runs]
             results['ratios'] = print_latency_table(runs)
+            work = [{'rate': rate, 'markers': mk,
+                     **node_work(np.load(tmp / f'frames-{rate:g}-{mk}.npy'), rate, write_params(tmp, mk))}
+                    for rate in args.rates for mk in args.markers]
+            print_node_work(work, runs)
+            results['node_work'] = work
         if not args.no_replay:
             bag, params = src / 'bags' / 'demo', src / 'bags' / 'demo.yaml'
             off_steps, off_com, duration = offline_reference(bag, params)
