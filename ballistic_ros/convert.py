@@ -28,7 +28,7 @@ One BAG writes into OUT:
   carries besides failing steps) plus the converter's own notes (configured topics absent from the bag,
   skipped malformed messages, approximated segments).
 - ``derived/``: a rosbag2 bag (``--storage``, default mcap) with every output topic of the live nodes
-  (``/ballistic/segments``, ``/ballistic/joints``, ``/ballistic/com``, ``/ballistic/gait_events``,
+  (``/ballistic/segments``, ``/ballistic/segment_frame``, ``/ballistic/com``, ``/ballistic/gait_events``,
   ``/ballistic/steps``, ``/ballistic/warnings``; names from ``topics.*``), the bytes made by the same
   encoders the nodes publish with (:mod:`ballistic_ros.wire`), log time = header stamp. With
   ``--with-inputs`` every topic of the input bag is copied too, byte for byte, with its type and offered
@@ -740,10 +740,10 @@ class _Sink:
         self.writer = writer
         self.subject = cfg.subject_id
         t = cfg.topics
-        self.t_segments, self.t_joints, self.t_com = str(t['segments']), str(t['joints']), str(t['com'])
+        self.t_segments, self.t_frame, self.t_com = str(t['segments']), str(t['segment_frame']), str(t['com'])
         self.t_events, self.t_steps, self.t_warnings = str(t['gait_events']), str(t['steps']), str(t['warnings'])
         for name, typ, qos in ((self.t_segments, wire.POSE_ARRAY, 'reliable'),
-                               (self.t_joints, wire.POSE_ARRAY, 'reliable'),
+                               (self.t_frame, wire.POSE_ARRAY, 'reliable'),
                                (self.t_com, wire.JOINT_STATE, 'reliable'),
                                (self.t_events, wire.DIAGNOSTIC_ARRAY, 'reliable'),
                                (self.t_steps, wire.DIAGNOSTIC_ARRAY, 'reliable'),
@@ -790,7 +790,7 @@ class _Sink:
         for r in recs:
             if isinstance(r, SegmentFrame):
                 w(self.t_segments, r.stamp_ns, wire.encode_segments(r))
-                w(self.t_joints, r.stamp_ns, wire.encode_joints(r))
+                w(self.t_frame, r.stamp_ns, wire.encode_segment_frame(r))
                 if r.missing:
                     self.missing.append((r.stamp_ns, r.missing))
                 if r.stamp_ns > self.newest_ns:

@@ -10,8 +10,10 @@ the numpy fast paths of bagio. Message types chosen where the contract leaves th
 - /ballistic/segments: geometry_msgs/msg/PoseArray, 7 poses (records.SEGMENT_NAMES),
   position = segment COM, orientation = shortest-arc rotation of lab z onto the segment's
   long axis (HAT hip->shoulder, thigh knee->hip, shank ankle->knee, foot heel->toe).
-- /ballistic/joints (extension): PoseArray of records.JOINT_NAMES positions, identity
-  orientation (``decode_joints`` reads it alone).
+- /ballistic/segment_frame (extension, what com_estimator and gait_events take): one PoseArray
+  per marker frame, 17 poses: the 7 segment poses exactly as on /ballistic/segments, then the
+  records.JOINT_NAMES positions (joint centres and foot landmarks) with identity orientation.
+  One message per frame, so the COM estimator needs no pairing of two topics.
 - /ballistic/com: sensor_msgs/msg/JointState with the named entries COM_FIELDS: position
   (m) and velocity (m/s) of each; ``stance`` is 0 unknown, 1 left, 2 right.
 - /ballistic/gait_events and /reference/gait_events: diagnostic_msgs/msg/DiagnosticArray,
@@ -84,7 +86,7 @@ def deserialize(raw: bytes | memoryview, msgtype: str) -> Any:
 
 
 # -- fixed-layout CDR (the marker-rate topics) --------------------------------------------
-# /ballistic/segments, /ballistic/joints and /ballistic/com are encoded and decoded here with struct and
+# /ballistic/segments, /ballistic/segment_frame and /ballistic/com are encoded and decoded here with struct and
 # numpy instead of rosbags message objects (same style as the bagio fast paths): little-endian CDR
 # (encapsulation header 00 01 00 00), alignment counted from the end of that 4-byte header, strings as
 # uint32 length (NUL included) + bytes + NUL, sequences as uint32 count + elements, float64 aligned to 8,
@@ -143,7 +145,10 @@ def _pose_array_layout(count: int) -> tuple[struct.Struct, bytes]:
     return layout
 
 
-for _n in (len(SEGMENT_NAMES), len(JOINT_NAMES)):
+#: Poses of a /ballistic/segment_frame message: the segments, then the joints.
+FRAME_POSES = len(SEGMENT_NAMES) + len(JOINT_NAMES)
+
+for _n in (len(SEGMENT_NAMES), FRAME_POSES):
     _pose_array_layout(_n)
 
 # JointState (COM_FIELDS): everything from header.frame_id to the first position is constant; the
@@ -220,6 +225,60 @@ def _after_frame_id(buf: bytes, e: _Endian, what: str) -> tuple[int, int]:
 _ENCODE_ERRORS = (struct.error, TypeError, ValueError, OverflowError)
 
 
+def _segment_values(com: list[list[float]], axis: list[list[float]]) -> list[float]:
+    """The float64 of the segment poses: position = segment COM, orientation = axis_to_quaternion(axis)."""
+    if len(com) != len(axis):
+        raise InputError(f"segments: {len(com)} COM rows but {len(axis)} axes")
+    values: list[float] = []
+    for (px, py, pz), (ax, ay, az) in zip(com, axis):
+        # core.segments.axis_to_quaternion row by row, with the same IEEE operations in the same order
+        # (np.cross((0, 0, 1), a), w = 1 + a_z, then q / sqrt(((qx² + qy²) + qz²) + qw²)): bit for bit
+        # equal (test_wire checks it), and 10x faster than numpy on 7 rows.
+        w = 1.0 + az
+        if w < 1e-9:
+            values += (px, py, pz, 1.0, 0.0, 0.0, 0.0)
+        else:
+            t = 0.0 * az
+            cx = t - ay
+            cy = ax - t
+            cz = 0.0 * ay - 0.0 * ax
+            n = sqrt(cx * cx + cy * cy + cz * cz + w * w)
+            values += (px, py, pz, cx / n, cy / n, cz / n, w / n)
+    return values
+
+
+def _joint_values(rows: list[list[float]]) -> list[float]:
+    """The float64 of the joint poses: position, identity orientation."""
+    values: list[float] = []
+    for p in rows:
+        values += p
+        values += _IDENTITY
+    if len(values) != 7 * len(rows):
+        raise ValueError("bad row width")
+    return values
+
+
+def _pack_pose_array(stamp_ns: int, count: int, values: list[float]) -> bytes:
+    st, tail = _POSE_ARRAYS.get(count) or _pose_array_layout(count)
+    sec, nsec = divmod(int(stamp_ns), NS_PER_S)
+    return st.pack(_CDR_LE, sec, nsec, tail, *values)
+
+
+def _shape_error(frame: SegmentFrame, what: str, joints: bool) -> InputError | None:
+    if np.shape(frame.seg_com)[1:] != (3,) or np.shape(frame.seg_axis)[1:] != (3,):
+        return InputError(f"{what}: seg_com {np.shape(frame.seg_com)} and seg_axis "
+                          f"{np.shape(frame.seg_axis)} must be (N, 3)")
+    if joints and np.shape(frame.joints)[1:] != (3,):
+        return InputError(f"{what}: joints {np.shape(frame.joints)} must be (N, 3)")
+    return None
+
+
+def _as_arrays(frame: SegmentFrame, what: str) -> SegmentFrame:
+    """The frame with ndarray fields (array-likes converted, InputError if they are not float arrays)."""
+    return replace(frame, seg_com=_array(frame.seg_com, f"{what}: seg_com"),
+                   seg_axis=_array(frame.seg_axis, f"{what}: seg_axis"), joints=_array(frame.joints, f"{what}: joints"))
+
+
 def encode_segments(frame: SegmentFrame) -> bytes:
     """/ballistic/segments PoseArray (7 poses) for a segment frame."""
     try:
@@ -227,54 +286,26 @@ def encode_segments(frame: SegmentFrame) -> bytes:
     except AttributeError:  # array-likes that are not ndarrays
         return encode_segments(replace(frame, seg_com=_array(frame.seg_com, "segments: seg_com"),
                                        seg_axis=_array(frame.seg_axis, "segments: seg_axis")))
-    if len(com) != len(axis):
-        raise InputError(f"segments: {len(com)} COM rows but {len(axis)} axes")
-    values: list[float] = []
     try:
-        for (px, py, pz), (ax, ay, az) in zip(com, axis):
-            # core.segments.axis_to_quaternion row by row, with the same IEEE operations in the same order
-            # (np.cross((0, 0, 1), a), w = 1 + a_z, then q / sqrt(((qx² + qy²) + qz²) + qw²)): bit for bit
-            # equal (test_wire checks it), and 10x faster than numpy on 7 rows.
-            w = 1.0 + az
-            if w < 1e-9:
-                values += (px, py, pz, 1.0, 0.0, 0.0, 0.0)
-            else:
-                t = 0.0 * az
-                cx = t - ay
-                cy = ax - t
-                cz = 0.0 * ay - 0.0 * ax
-                n = sqrt(cx * cx + cy * cy + cz * cz + w * w)
-                values += (px, py, pz, cx / n, cy / n, cz / n, w / n)
-        st, tail = _POSE_ARRAYS.get(len(com)) or _pose_array_layout(len(com))
-        sec, nsec = divmod(int(frame.stamp_ns), NS_PER_S)
-        return st.pack(_CDR_LE, sec, nsec, tail, *values)
+        return _pack_pose_array(frame.stamp_ns, len(com), _segment_values(com, axis))
     except _ENCODE_ERRORS as exc:
-        if np.shape(frame.seg_com)[1:] != (3,) or np.shape(frame.seg_axis)[1:] != (3,):
-            raise InputError(f"segments: seg_com {np.shape(frame.seg_com)} and seg_axis "
-                             f"{np.shape(frame.seg_axis)} must be (N, 3)") from None
-        raise _encode_error("segments", frame.stamp_ns, exc) from None
+        raise _shape_error(frame, "segments", False) or _encode_error("segments", frame.stamp_ns, exc) from None
 
 
-def encode_joints(frame: SegmentFrame) -> bytes:
-    """/ballistic/joints PoseArray (joint centres and foot landmarks)."""
+def encode_segment_frame(frame: SegmentFrame) -> bytes:
+    """/ballistic/segment_frame PoseArray: the segment poses of :func:`encode_segments`, then the joints."""
     try:
-        rows = frame.joints.tolist()
-    except AttributeError:
-        return encode_joints(replace(frame, joints=_array(frame.joints, "joints")))
-    values: list[float] = []
+        com, axis, rows = frame.seg_com.tolist(), frame.seg_axis.tolist(), frame.joints.tolist()
+    except AttributeError:  # array-likes that are not ndarrays
+        return encode_segment_frame(_as_arrays(frame, "segment_frame"))
     try:
-        for p in rows:
-            values += p
-            values += _IDENTITY
-        if len(values) != 7 * len(rows):
-            raise ValueError("bad row width")
-        st, tail = _POSE_ARRAYS.get(len(rows)) or _pose_array_layout(len(rows))
-        sec, nsec = divmod(int(frame.stamp_ns), NS_PER_S)
-        return st.pack(_CDR_LE, sec, nsec, tail, *values)
+        if len(com) != len(SEGMENT_NAMES) or len(rows) != len(JOINT_NAMES):
+            raise InputError(f"segment_frame: needs {len(SEGMENT_NAMES)} segments and {len(JOINT_NAMES)} joints, "
+                             f"got {len(com)} and {len(rows)}")
+        return _pack_pose_array(frame.stamp_ns, FRAME_POSES, _segment_values(com, axis) + _joint_values(rows))
     except _ENCODE_ERRORS as exc:
-        if np.shape(frame.joints)[1:] != (3,):
-            raise InputError(f"joints: joints {np.shape(frame.joints)} must be (N, 3)") from None
-        raise _encode_error("joints", frame.stamp_ns, exc) from None
+        raise (_shape_error(frame, "segment_frame", True)
+               or _encode_error("segment_frame", frame.stamp_ns, exc)) from None
 
 
 def _pose_array(raw: bytes | memoryview, count: int, what: str) -> tuple[int, bytes, int, _Endian]:
@@ -297,38 +328,24 @@ def _pose_array(raw: bytes | memoryview, count: int, what: str) -> tuple[int, by
     return stamp, buf, 4 + p, e
 
 
-def _positions(buf: bytes, at: int, count: int, e: _Endian) -> np.ndarray:
-    """(count, 3) float64 copy of the pose positions of a PoseArray."""
-    return np.frombuffer(buf, e.f8, 7 * count, at).reshape(count, 7)[:, :3].astype(np.float64)
-
-
 def quaternion_z_axis(quat: np.ndarray) -> np.ndarray:
     """The rotated lab z axis (..., 3) of quaternions (..., 4) (x, y, z, w)."""
     x, y, z, w = (quat[..., i] for i in range(4))
     return np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=-1)
 
 
-def decode_segment_frame(segments_raw: bytes | memoryview, joints_raw: bytes | memoryview) -> SegmentFrame:
-    """SegmentFrame from a /ballistic/segments and the /ballistic/joints of the same stamp."""
-    ns, nj = len(SEGMENT_NAMES), len(JOINT_NAMES)
-    stamp, buf, at, e = _pose_array(segments_raw, ns, "segments")
-    stamp_j, buf_j, at_j, e_j = _pose_array(joints_raw, nj, "joints")
-    if stamp_j != stamp:
-        raise InputError(f"segments stamp {format_time_ns(stamp)} != joints stamp {format_time_ns(stamp_j)}")
+def decode_segment_frame(raw: bytes | memoryview) -> SegmentFrame:
+    """SegmentFrame from a /ballistic/segment_frame message (segment axes from the orientations)."""
+    ns = len(SEGMENT_NAMES)
+    stamp, buf, at, e = _pose_array(raw, FRAME_POSES, "segment_frame")
     # quaternion_z_axis row by row (the same IEEE operations in the same order, so bit for bit equal);
     # on 7 rows plain floats are several times faster than numpy.
     it = iter(e.segments.unpack_from(buf, at))
     axes: list[float] = []
     for _px, _py, _pz, x, y, z, w in zip(it, it, it, it, it, it, it):
         axes += (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
-    return SegmentFrame(stamp, _positions(buf, at, ns, e), np.array(axes).reshape(ns, 3),
-                        _positions(buf_j, at_j, nj, e_j))
-
-
-def decode_joints(raw: bytes | memoryview) -> tuple[int, np.ndarray]:
-    """(stamp, (10, 3) positions in JOINT_NAMES order) of a /ballistic/joints PoseArray."""
-    stamp, buf, at, e = _pose_array(raw, len(JOINT_NAMES), "joints")
-    return stamp, _positions(buf, at, len(JOINT_NAMES), e)
+    positions = np.frombuffer(buf, e.f8, 7 * FRAME_POSES, at).reshape(FRAME_POSES, 7)[:, :3].astype(np.float64)
+    return SegmentFrame(stamp, positions[:ns], np.array(axes).reshape(ns, 3), positions[ns:])
 
 
 def pose_array_stamp(raw: bytes | memoryview) -> int:

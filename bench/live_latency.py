@@ -1017,8 +1017,8 @@ def print_latency_table(runs: list[Run]) -> list[dict[str, Any]]:
 def node_work(frames: np.ndarray, rate: float, params: Path, passes: int = 3) -> dict[str, float]:
     """Per-frame work of the two nodes' marker callbacks, in this process, without DDS (µs, median of
     ``passes`` passes over the frames): marker_ingest = PointCloud2 decode + SegmentModel.frame + the two
-    PoseArray encodes; com_estimator = the pairing stamps + decode + ComEstimator.add + stance label + COM
-    encode. The same calls in the same order as nodes/marker_ingest.py and nodes/com_estimator.py make."""
+    PoseArray encodes (segment frame, segments); com_estimator = segment-frame decode + ComEstimator.add +
+    stance label + COM encode. The same calls in the same order as nodes/marker_ingest.py and nodes/com_estimator.py make."""
     from ballistic_ros import bagio, wire
     from ballistic_ros.core.com import ComEstimator, StanceTracker
     from ballistic_ros.core.config import load_config
@@ -1036,10 +1036,10 @@ def node_work(frames: np.ndarray, rate: float, params: Path, passes: int = 3) ->
             t0 = clock()
             stamp, _frame_id, xyz = wire.decode_pointcloud_xyz(raw)
             frame, _issues = model.frame(stamp, xyz)
-            seg_raw, joints_raw = wire.encode_segments(frame), wire.encode_joints(frame)
+            frame_raw = wire.encode_segment_frame(frame)
+            wire.encode_segments(frame)
             t1 = clock()
-            wire.pose_array_stamp(seg_raw), wire.pose_array_stamp(joints_raw)
-            samples, _issues = estimator.add(wire.decode_segment_frame(seg_raw, joints_raw))
+            samples, _issues = estimator.add(wire.decode_segment_frame(frame_raw))
             for s in samples:
                 wire.encode_com(s, *stance.label(s))
             t2 = clock()

@@ -35,7 +35,7 @@
       load_right: [/insole/right/heel, /insole/right/toe]
       reference_events: /reference/gait_events
       segments: /ballistic/segments
-      joints: /ballistic/joints
+      segment_frame: /ballistic/segment_frame   # segments + joint centres, one message per frame
       com: /ballistic/com
       gait_events: /ballistic/gait_events
       steps: /ballistic/steps

@@ -28,7 +28,7 @@ from ballistic_ros.tools.make_demo_bag import write_bag
 REPO = Path(__file__).resolve().parent.parent
 DIRECTIONS = ('+x', '-x', '+y', '-y')
 OUTPUT_TOPICS = {
-    '/ballistic/segments': wire.POSE_ARRAY, '/ballistic/joints': wire.POSE_ARRAY,
+    '/ballistic/segments': wire.POSE_ARRAY, '/ballistic/segment_frame': wire.POSE_ARRAY,
     '/ballistic/com': wire.JOINT_STATE, '/ballistic/gait_events': wire.DIAGNOSTIC_ARRAY,
     '/ballistic/steps': wire.DIAGNOSTIC_ARRAY, '/ballistic/warnings': wire.DIAGNOSTIC_ARRAY}
 
@@ -186,7 +186,7 @@ def test_derived_bag_has_every_output_topic(converted: dict[Any, Any], direction
     assert any(p.suffix == suffix for p in derived.iterdir())
     assert bagio.bag_topics(derived) == OUTPUT_TOPICS
     msgs = _bag_messages(derived)
-    for topic in ('/ballistic/segments', '/ballistic/joints', '/ballistic/com'):
+    for topic in ('/ballistic/segments', '/ballistic/segment_frame', '/ballistic/com'):
         assert len(msgs[topic]) == len(g.marker_stamps_ns)
         log_ns, raw = msgs[topic][5]
         assert wire.pose_array_stamp(raw) == log_ns if topic != '/ballistic/com' else True

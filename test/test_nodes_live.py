@@ -260,10 +260,9 @@ def test_kill_and_restart_com_estimator(get_bag: Callable[[str], Bag], procs: Pr
         # expires, so: a new matching line in each peer's log since the crash)
         out = new.output()
         return ('ready:' in out and all(f'connected: {t}' in out for t in
-                                        ('/ballistic/segments', '/ballistic/joints', '/ballistic/gait_events'))
+                                        ('/ballistic/segment_frame', '/ballistic/gait_events'))
                 and 'matched: /ballistic/com' in out
-                and after_mark('marker_ingest', ']: matched: /ballistic/segments')
-                and after_mark('marker_ingest', ']: matched: /ballistic/joints')
+                and after_mark('marker_ingest', ']: matched: /ballistic/segment_frame')
                 and after_mark('gait_events', ']: matched: /ballistic/gait_events')
                 and after_mark('checker', ']: connected: /ballistic/com'))
 

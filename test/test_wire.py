@@ -1,4 +1,4 @@
-"""ballistic_ros.wire: the fixed-layout CDR codecs of /ballistic/segments, /ballistic/joints, /ballistic/com.
+"""ballistic_ros.wire: the fixed-layout CDR codecs of /ballistic/segments, /ballistic/segment_frame, /ballistic/com.
 
 The reference is the rosbags path (message objects + ``TS.serialize_cdr`` / ``deserialize_cdr``) that wire
 used before the fast codecs; it is kept here, verbatim in behaviour, so the fast encoders can be checked to be
@@ -53,9 +53,17 @@ def ref_encode_segments(frame: SegmentFrame, **kw: Any) -> bytes:
     return bytes(wire.TS.serialize_cdr(msg, wire.POSE_ARRAY))
 
 
-def ref_encode_joints(frame: SegmentFrame, **kw: Any) -> bytes:
-    return bytes(wire.TS.serialize_cdr(ref_pose_array(frame.stamp_ns, frame.joints, None, **kw),
-                                       wire.POSE_ARRAY))
+def ref_frame_poses(frame: SegmentFrame) -> tuple[np.ndarray, np.ndarray]:
+    """Positions and quaternions of a /ballistic/segment_frame: the segments, then the joints (identity)."""
+    joints = np.asarray(frame.joints, dtype=float)
+    positions = np.concatenate([np.asarray(frame.seg_com, dtype=float), joints])
+    quats = np.concatenate([axis_to_quaternion(frame.seg_axis), np.tile([0.0, 0.0, 0.0, 1.0], (len(joints), 1))])
+    return positions, quats
+
+
+def ref_encode_segment_frame(frame: SegmentFrame, **kw: Any) -> bytes:
+    positions, quats = ref_frame_poses(frame)
+    return bytes(wire.TS.serialize_cdr(ref_pose_array(frame.stamp_ns, positions, quats, **kw), wire.POSE_ARRAY))
 
 
 def ref_joint_state(sample: ComSample, stance: str | None, com_x: float, com_xdot: float,
@@ -81,10 +89,10 @@ def ref_pose_array_decode(raw: bytes, count: int) -> tuple[int, np.ndarray, np.n
     return wire.stamp_of(msg.header), pos, quat
 
 
-def ref_decode_segment_frame(seg: bytes, joints: bytes) -> SegmentFrame:
-    stamp, com, quat = ref_pose_array_decode(seg, len(SEGMENT_NAMES))
-    _, jpos, _ = ref_pose_array_decode(joints, len(JOINT_NAMES))
-    return SegmentFrame(stamp, com, wire.quaternion_z_axis(quat), jpos)
+def ref_decode_segment_frame(raw: bytes) -> SegmentFrame:
+    stamp, pos, quat = ref_pose_array_decode(raw, len(SEGMENT_NAMES) + len(JOINT_NAMES))
+    ns = len(SEGMENT_NAMES)
+    return SegmentFrame(stamp, pos[:ns], wire.quaternion_z_axis(quat[:ns]), pos[ns:])
 
 
 def ref_decode_com(raw: bytes) -> tuple[ComSample, str | None, float, float]:
@@ -165,12 +173,13 @@ def assert_com_identical(a: tuple[Any, ...], b: tuple[Any, ...]) -> None:
 
 # --------------------------------------------------------------------------- byte identity
 @pytest.mark.parametrize('seed', range(40))
-def test_segments_and_joints_bytes_equal_rosbags(seed: int) -> None:
+def test_segments_and_segment_frame_bytes_equal_rosbags(seed: int) -> None:
     rng = np.random.default_rng(seed)
     for stamp in [*STAMPS, None]:
         frame = rand_frame(rng, stamp)
         assert wire.encode_segments(frame) == ref_encode_segments(frame)
-        assert wire.encode_joints(frame) == ref_encode_joints(frame)
+        assert wire.encode_segment_frame(frame) == ref_encode_segment_frame(frame)
+    assert wire.FRAME_POSES == len(SEGMENT_NAMES) + len(JOINT_NAMES) == 17
 
 
 @pytest.mark.parametrize('seed', range(40))
@@ -199,6 +208,7 @@ def test_mixed_sign_nan_axes() -> None:
     axis[2] = (NEG_NAN, 0.1, np.nan)
     frame = SegmentFrame(frame.stamp_ns, frame.seg_com, axis, frame.joints)
     assert wire.encode_segments(frame) == ref_encode_segments(frame)
+    assert wire.encode_segment_frame(frame) == ref_encode_segment_frame(frame)
 
 
 def test_encoders_accept_array_likes_and_other_dtypes() -> None:
@@ -207,11 +217,11 @@ def test_encoders_accept_array_likes_and_other_dtypes() -> None:
     as_lists = SegmentFrame(np.int64(123), frame.seg_com.tolist(), frame.seg_axis.tolist(),  # type: ignore[arg-type]
                             frame.joints.tolist())
     assert wire.encode_segments(as_lists) == wire.encode_segments(frame)
-    assert wire.encode_joints(as_lists) == wire.encode_joints(frame)
+    assert wire.encode_segment_frame(as_lists) == wire.encode_segment_frame(frame)
     f32 = SegmentFrame(5, frame.seg_com.astype(np.float32), frame.seg_axis.astype(np.float32),
                        frame.joints.astype(np.float32))
     assert wire.encode_segments(f32) == ref_encode_segments(f32)
-    assert wire.encode_joints(f32) == ref_encode_joints(f32)
+    assert wire.encode_segment_frame(f32) == ref_encode_segment_frame(f32)
     sample, stance, x, xd = rand_com(rng, 77)
     listy = com_sample(77, [list(getattr(sample, n)) for n in
                             ('lab', 'lab_vel', 'rel_left', 'rel_left_vel', 'rel_right', 'rel_right_vel')],
@@ -221,12 +231,13 @@ def test_encoders_accept_array_likes_and_other_dtypes() -> None:
     assert wire.encode_com(sample, stance, x32, 2) == ref_encode_com(sample, stance, x32, 2)
 
 
-def test_other_pose_counts_encode_too() -> None:
+def test_other_pose_counts_encode_as_segments_not_as_a_segment_frame() -> None:
     rng = np.random.default_rng(5)
     for n in (0, 1, 3, 12):
         frame = SegmentFrame(-7, rng.normal(size=(n, 3)), _axes(rng)[:1].repeat(n, 0), rng.normal(size=(n, 3)))
         assert wire.encode_segments(frame) == ref_encode_segments(frame)
-        assert wire.encode_joints(frame) == ref_encode_joints(frame)
+        with pytest.raises(InputError, match='segment_frame: needs 7 segments and 10 joints'):
+            wire.encode_segment_frame(frame)
 
 
 # --------------------------------------------------------------------------- decoding
@@ -235,12 +246,10 @@ def test_decoders_match_rosbags_reference(seed: int) -> None:
     rng = np.random.default_rng(2000 + seed)
     for stamp in [*STAMPS, None]:
         frame = rand_frame(rng, stamp)
-        seg, joints = wire.encode_segments(frame), wire.encode_joints(frame)
-        got = wire.decode_segment_frame(seg, joints)
-        assert_frames_identical(got, ref_decode_segment_frame(seg, joints))
-        assert wire.pose_array_stamp(seg) == wire.pose_array_stamp(joints) == frame.stamp_ns
-        stamp_j, jpos = wire.decode_joints(joints)
-        assert stamp_j == frame.stamp_ns and bits(jpos) == bits(got.joints)
+        seg, raw = wire.encode_segments(frame), wire.encode_segment_frame(frame)
+        got = wire.decode_segment_frame(raw)
+        assert_frames_identical(got, ref_decode_segment_frame(raw))
+        assert wire.pose_array_stamp(seg) == wire.pose_array_stamp(raw) == frame.stamp_ns
         com = wire.encode_com(*rand_com(rng, stamp))
         assert_com_identical(wire.decode_com(com), ref_decode_com(com))
 
@@ -249,7 +258,7 @@ def test_round_trip_bit_for_bit() -> None:
     rng = np.random.default_rng(99)
     for stamp in [*STAMPS, *(None,) * 200]:
         frame = rand_frame(rng, stamp)
-        got = wire.decode_segment_frame(wire.encode_segments(frame), wire.encode_joints(frame))
+        got = wire.decode_segment_frame(wire.encode_segment_frame(frame))
         assert got.stamp_ns == frame.stamp_ns
         assert bits(got.seg_com) == bits(frame.seg_com)       # NaN positions (and payloads) preserved
         assert bits(got.joints) == bits(frame.joints)
@@ -267,24 +276,21 @@ def test_decoders_accept_other_frame_ids_big_endian_and_buffers() -> None:
     rng = np.random.default_rng(21)
     frame = rand_frame(rng, -3 * NS_PER_S + 5)
     sample, stance, x, xd = rand_com(rng, frame.stamp_ns)
-    want = wire.decode_segment_frame(wire.encode_segments(frame), wire.encode_joints(frame))
+    want = wire.decode_segment_frame(wire.encode_segment_frame(frame))
     want_com = wire.decode_com(wire.encode_com(sample, stance, x, xd))
+    positions, quats = ref_frame_poses(frame)
     for frame_id in ('', 'a', 'ab', 'abc', 'abcd', 'lab_frame', 'μ-frame'):
         for le in (True, False):
-            seg = bytes(wire.TS.serialize_cdr(ref_pose_array(frame.stamp_ns, frame.seg_com,
-                                                             axis_to_quaternion(frame.seg_axis), frame_id),
+            seg = bytes(wire.TS.serialize_cdr(ref_pose_array(frame.stamp_ns, positions, quats, frame_id),
                                               wire.POSE_ARRAY, little_endian=le))
-            joints = bytes(wire.TS.serialize_cdr(ref_pose_array(frame.stamp_ns, frame.joints, None, frame_id),
-                                                 wire.POSE_ARRAY, little_endian=le))
             com = bytes(wire.TS.serialize_cdr(ref_joint_state(sample, stance, x, xd, frame_id),
                                               wire.JOINT_STATE, little_endian=le))
             assert seg[1] == (1 if le else 0)
             kinds: tuple[Any, ...] = (bytes, bytearray, memoryview)
             for kind in kinds:
-                assert_frames_identical(wire.decode_segment_frame(kind(seg), kind(joints)), want)
+                assert_frames_identical(wire.decode_segment_frame(kind(seg)), want)
                 assert_com_identical(wire.decode_com(kind(com)), want_com)
                 assert wire.pose_array_stamp(kind(seg)) == frame.stamp_ns
-                assert wire.decode_joints(kind(joints))[0] == frame.stamp_ns
 
 
 def _fill_padding(raw: bytes, spans: list[tuple[int, int]]) -> bytes:
@@ -316,10 +322,10 @@ def test_padding_bytes_are_not_trusted() -> None:
     """rmw (Fast-CDR) leaves padding uninitialised: the decoders must ignore it."""
     rng = np.random.default_rng(4)
     frame = rand_frame(rng, 42)
-    seg, joints = wire.encode_segments(frame), wire.encode_joints(frame)
-    want = wire.decode_segment_frame(seg, joints)
-    garbled = [_fill_padding(r, [(22, 24)]) for r in (seg, joints)]  # frame_id 'mocap' padding
-    assert_frames_identical(wire.decode_segment_frame(*garbled), want)
+    raw = wire.encode_segment_frame(frame)
+    want = wire.decode_segment_frame(raw)
+    garbled = _fill_padding(raw, [(22, 24)])  # frame_id 'mocap' padding
+    assert_frames_identical(wire.decode_segment_frame(garbled), want)
     com = wire.encode_com(*rand_com(rng, 42))
     spans = _com_padding(com)
     assert len(spans) > 5
@@ -328,9 +334,10 @@ def test_padding_bytes_are_not_trusted() -> None:
 
 def test_trailing_bytes_tolerated() -> None:
     frame = rand_frame(np.random.default_rng(8), 9)
-    seg, joints = wire.encode_segments(frame), wire.encode_joints(frame)
-    want = wire.decode_segment_frame(seg, joints)
-    assert_frames_identical(wire.decode_segment_frame(seg + bytes(8), joints + b'\x01\x02\x03\x04'), want)
+    raw = wire.encode_segment_frame(frame)
+    want = wire.decode_segment_frame(raw)
+    assert_frames_identical(wire.decode_segment_frame(raw + bytes(8)), want)
+    assert_frames_identical(wire.decode_segment_frame(raw + b'\x01\x02\x03\x04'), want)
     com = wire.encode_com(*rand_com(np.random.default_rng(8), 9))
     assert_com_identical(wire.decode_com(com + bytes(4)), wire.decode_com(com))
 
@@ -339,19 +346,14 @@ def test_trailing_bytes_tolerated() -> None:
 def _frame_and_com() -> tuple[bytes, bytes, bytes]:
     rng = np.random.default_rng(12)
     frame = rand_frame(rng, 1_000)
-    return wire.encode_segments(frame), wire.encode_joints(frame), wire.encode_com(*rand_com(rng, 1_000))
+    return wire.encode_segments(frame), wire.encode_segment_frame(frame), wire.encode_com(*rand_com(rng, 1_000))
 
 
 def test_truncated_messages_raise_input_error() -> None:
-    seg, joints, com = _frame_and_com()
-    for n in range(len(seg)):
-        with pytest.raises(InputError, match='segments'):
-            wire.decode_segment_frame(seg[:n], joints)
-    for n in range(len(joints)):
-        with pytest.raises(InputError, match='joints'):
-            wire.decode_segment_frame(seg, joints[:n])
-        with pytest.raises(InputError, match='joints'):
-            wire.decode_joints(joints[:n])
+    seg, frame_raw, com = _frame_and_com()
+    for n in range(len(frame_raw)):
+        with pytest.raises(InputError, match='segment_frame'):
+            wire.decode_segment_frame(frame_raw[:n])
     for n in range(len(com)):
         with pytest.raises(InputError, match='/ballistic/com'):
             wire.decode_com(com[:n])
@@ -360,17 +362,10 @@ def test_truncated_messages_raise_input_error() -> None:
             wire.pose_array_stamp(seg[:n])
 
 
-def test_wrong_pose_count_and_stamp_mismatch() -> None:
-    seg, joints, _ = _frame_and_com()
-    with pytest.raises(InputError, match='segments: expected 7 poses, got 10'):
-        wire.decode_segment_frame(joints, seg)
-    with pytest.raises(InputError, match='joints: expected 10 poses, got 7'):
-        wire.decode_segment_frame(seg, seg)
-    with pytest.raises(InputError, match='joints: expected 10 poses, got 7'):
-        wire.decode_joints(seg)
-    other = wire.encode_joints(rand_frame(np.random.default_rng(0), 2_000))
-    with pytest.raises(InputError, match='stamp'):
-        wire.decode_segment_frame(seg, other)
+def test_wrong_pose_count() -> None:
+    seg, _frame_raw, _ = _frame_and_com()
+    with pytest.raises(InputError, match='segment_frame: expected 17 poses, got 7'):
+        wire.decode_segment_frame(seg)   # a /ballistic/segments message on the segment-frame topic
 
 
 @pytest.mark.parametrize('names', [('a', 'b'), (), wire.COM_FIELDS[:-1], (*wire.COM_FIELDS, 'extra'),
@@ -403,15 +398,14 @@ def test_com_effort_present_is_fine_but_must_fit() -> None:
 @pytest.mark.parametrize('raw', [b'', b'\x00', b'\x00\x01\x00', b'\x01\x00\x00\x00' + bytes(400),
                                  b'\x00\x07\x00\x00' + bytes(400), b'\xff' * 500])
 def test_not_cdr(raw: bytes) -> None:
-    for decode in (lambda r: wire.decode_segment_frame(r, r), wire.decode_com, wire.decode_joints,
-                   wire.pose_array_stamp):
+    for decode in (wire.decode_segment_frame, wire.decode_com, wire.pose_array_stamp):
         with pytest.raises(InputError):
             decode(raw)
 
 
 def test_bad_frame_id_length() -> None:
-    seg, joints, com = _frame_and_com()
-    for raw, decode in ((seg, lambda r: wire.decode_segment_frame(r, joints)), (com, wire.decode_com)):
+    _seg, frame_raw, com = _frame_and_com()
+    for raw, decode in ((frame_raw, wire.decode_segment_frame), (com, wire.decode_com)):
         for length in (0, 2**32 - 1, len(raw)):
             bad = raw[:12] + struct.pack('<I', length) + raw[16:]
             with pytest.raises(InputError, match='frame_id'):
@@ -419,11 +413,11 @@ def test_bad_frame_id_length() -> None:
 
 
 def test_fuzzed_messages_raise_only_input_error() -> None:
-    seg, joints, com = _frame_and_com()
+    _seg, frame_raw, com = _frame_and_com()
     rng = np.random.default_rng(31)
     for _ in range(3000):
-        which = int(rng.integers(3))
-        buf = bytearray((seg, joints, com)[which])
+        which = int(rng.integers(2))
+        buf = bytearray((frame_raw, com)[which])
         for _ in range(int(rng.integers(1, 4))):
             i = int(rng.integers(4, len(buf)))
             if rng.random() < 0.5:
@@ -434,10 +428,10 @@ def test_fuzzed_messages_raise_only_input_error() -> None:
             del buf[int(rng.integers(4, len(buf))):]
         raw = bytes(buf)
         try:
-            if which == 2:
+            if which == 1:
                 wire.decode_com(raw)
             else:
-                wire.decode_segment_frame(raw if which == 0 else seg, raw if which == 1 else joints)
+                wire.decode_segment_frame(raw)
         except InputError as exc:
             assert '\n' not in str(exc)
 
@@ -450,7 +444,7 @@ def test_encoders_reject_bad_records() -> None:
         with pytest.raises(InputError, match='does not fit builtin_interfaces/Time'):
             wire.encode_segments(SegmentFrame(stamp, frame.seg_com, frame.seg_axis, frame.joints))
         with pytest.raises(InputError, match='does not fit builtin_interfaces/Time'):
-            wire.encode_joints(SegmentFrame(stamp, frame.seg_com, frame.seg_axis, frame.joints))
+            wire.encode_segment_frame(SegmentFrame(stamp, frame.seg_com, frame.seg_axis, frame.joints))
         with pytest.raises(InputError, match='does not fit builtin_interfaces/Time'):
             wire.encode_com(com_sample(stamp, [sample.lab] * 6), stance, x, xd)
     with pytest.raises(InputError, match=r'must be \(N, 3\)'):
@@ -461,7 +455,9 @@ def test_encoders_reject_bad_records() -> None:
         wire.encode_segments(SegmentFrame(0, frame.seg_com, frame.seg_axis[:6], frame.joints))
     for joints in (np.zeros((10, 2)), np.zeros((10, 4)), np.zeros(10), np.zeros((10, 3, 1))):
         with pytest.raises(InputError, match=r'must be \(N, 3\)'):
-            wire.encode_joints(SegmentFrame(0, frame.seg_com, frame.seg_axis, joints))
+            wire.encode_segment_frame(SegmentFrame(0, frame.seg_com, frame.seg_axis, joints))
+    with pytest.raises(InputError, match='7 COM rows but 6 axes'):
+        wire.encode_segment_frame(SegmentFrame(0, frame.seg_com, frame.seg_axis[:6], frame.joints))
     with pytest.raises(InputError, match='/ballistic/com'):
         wire.encode_com(com_sample(0, [np.zeros(2)] + [sample.lab] * 5), stance, x, xd)
 
@@ -481,7 +477,7 @@ def test_rclpy_reads_wire_bytes() -> None:
     for stamp in STAMPS:
         frame = rand_frame(rng, stamp)
         for raw, positions, quats in ((wire.encode_segments(frame), frame.seg_com, axis_to_quaternion(frame.seg_axis)),
-                                      (wire.encode_joints(frame), frame.joints, None)):
+                                      (wire.encode_segment_frame(frame), *ref_frame_poses(frame))):
             msg = deserialize_message(raw, PoseArray)
             assert msg.header.frame_id == 'mocap'
             assert msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec == stamp
@@ -503,13 +499,12 @@ def test_wire_reads_rclpy_bytes() -> None:
     rng = np.random.default_rng(51)
     for stamp in STAMPS:
         frame = rand_frame(rng, stamp)
-        seg, joints = wire.encode_segments(frame), wire.encode_joints(frame)
-        msgs = [deserialize_message(seg, PoseArray), deserialize_message(joints, PoseArray)]
+        seg, raw = wire.encode_segments(frame), wire.encode_segment_frame(frame)
+        msgs = [deserialize_message(seg, PoseArray), deserialize_message(raw, PoseArray)]
         for m in msgs:
             m.header.frame_id = 'x' * int(rng.integers(0, 9))  # exercise the alignment after frame_id
-        raw_seg, raw_joints = serialize_message(msgs[0]), serialize_message(msgs[1])
-        assert_frames_identical(wire.decode_segment_frame(raw_seg, raw_joints),
-                                wire.decode_segment_frame(seg, joints))
+        raw_seg, raw_frame = serialize_message(msgs[0]), serialize_message(msgs[1])
+        assert_frames_identical(wire.decode_segment_frame(raw_frame), wire.decode_segment_frame(raw))
         assert wire.pose_array_stamp(raw_seg) == stamp
         args = rand_com(rng, stamp)
         com = wire.encode_com(*args)

@@ -19,7 +19,7 @@ Level = Literal["OK", "WARN", "ERROR"]
 #: Segment order of /ballistic/segments (contract).
 SEGMENT_NAMES: tuple[str, ...] = (
     "hat", "thigh_l", "shank_l", "foot_l", "thigh_r", "shank_r", "foot_r")
-#: Landmark order of /ballistic/joints (extension topic, see README): joint centres and
+#: Landmark order of the joints in /ballistic/segment_frame (extension topic, see README): joint centres and
 #: the foot landmarks the kinematic event detector needs.
 JOINT_NAMES: tuple[str, ...] = ("hip_l", "knee_l", "ankle_l", "heel_l", "toe_l",
                                 "hip_r", "knee_r", "ankle_r", "heel_r", "toe_r")

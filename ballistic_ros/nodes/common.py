@@ -22,7 +22,8 @@ QoS (names are the ``topics.*`` defaults, remapping applies on top)
     =====================================  =========  ===========  ===========  =======================
     /mocap/markers, /insole/*, /gait/*,    input      reliable*    volatile     KEEP_ALL*
     /reference/gait_events
-    /ballistic/segments, /joints, /com     out + in   reliable     volatile     KEEP_ALL
+    /ballistic/segments, /segment_frame,   out + in   reliable     volatile     KEEP_ALL
+    /com
     /ballistic/gait_events, /steps         out + in   reliable     volatile     KEEP_LAST 100
     /ballistic/warnings                    out        reliable     transient    KEEP_LAST 100
                                                                    local
@@ -110,7 +111,7 @@ def qos(depth: int, reliable: bool = True, transient_local: bool = False) -> QoS
     )
 
 
-#: /ballistic/segments, /ballistic/joints, /ballistic/com (publishers and subscribers).
+#: /ballistic/segments, /ballistic/segment_frame, /ballistic/com (publishers and subscribers).
 STREAM_QOS = qos(STREAM_DEPTH)
 #: /ballistic/gait_events, /ballistic/steps.
 EVENT_QOS = qos(EVENT_DEPTH)

@@ -6,8 +6,8 @@ insole topics; ``geometry_msgs/msg/WrenchStamped``, ``wrench.force.z`` read from
 core/pipeline.py, the one the offline Pipeline runs) with the *configured* topic name as the sensor name
 (so remapping a topic does not change the configuration). When the stage takes landmarks
 (``add_landmarks``: kinematic / auto sources and the load-kinematic cross-check) the node also subscribes
-``/ballistic/joints``; with ``events.source: reference`` it subscribes ``topics.reference_events`` and
-passes the annotated events to the stage (the Pipeline's ``add_reference_event``).
+``/ballistic/segment_frame`` (its joint centres and foot landmarks); with ``events.source: reference`` it
+subscribes ``topics.reference_events`` and passes the annotated events to the stage (the Pipeline's ``add_reference_event``).
 
 The load samples and the landmarks go through a :class:`~ballistic_ros.core.stream_merge.StampMerge`
 before the stage: it hands them on in capture-stamp order across topics, waiting for a topic only while it
@@ -42,7 +42,7 @@ LANDMARKS = 'landmarks'
 
 
 class GaitEventsNode(BallisticNode):
-    """Load topics (+ joints, + reference events) -> gait-event stage -> /ballistic/gait_events."""
+    """Load topics (+ segment frames, + reference events) -> gait-event stage -> /ballistic/gait_events."""
 
     NODE_NAME = 'gait_events'
 
@@ -54,7 +54,7 @@ class GaitEventsNode(BallisticNode):
         self.merge = StampMerge([*self.load_topics, LANDMARKS], patience_s=STALE_S)
         for topic in self.load_topics:
             self.subscribe(WrenchStamped, topic, self._load_callback(topic), self.input_qos, watch=True)
-        self.subscribe(PoseArray, self.topics['joints'], self.on_joints, STREAM_QOS)
+        self.subscribe(PoseArray, self.topics['segment_frame'], self.on_frame, STREAM_QOS)
         if self.cfg.events.source == 'reference':
             self.subscribe(DiagnosticArray, self.topics['reference_events'], self.on_reference, self.input_qos)
 
@@ -66,9 +66,9 @@ class GaitEventsNode(BallisticNode):
 
         return on_load
 
-    def on_joints(self, raw: bytes) -> None:
-        stamp, joints = wire.decode_joints(raw)
-        self._feed(self.merge.push(LANDMARKS, stamp, joints, time.monotonic()))
+    def on_frame(self, raw: bytes) -> None:
+        frame = wire.decode_segment_frame(raw)
+        self._feed(self.merge.push(LANDMARKS, frame.stamp_ns, frame.joints, time.monotonic()))
 
     def poll(self, now: float | None = None) -> None:
         """The watchdog, and the samples that waited for a topic that has gone quiet."""

@@ -3,8 +3,10 @@
 Subscribes ``topics.markers`` (default ``/mocap/markers``): ``sensor_msgs/msg/PointCloud2`` (decoded from
 the CDR bytes with numpy, ``wire.decode_pointcloud_xyz``), or ``visualization_msgs/msg/MarkerArray`` when
 ``topics.markers_type: marker_array``. Each frame goes through the core ``SegmentModel`` and is published as
-``/ballistic/segments`` (PoseArray, 7 poses, ``wire.encode_segments``) and ``/ballistic/joints`` (PoseArray
-of records.JOINT_NAMES, extension topic, ``wire.encode_joints``), both stamped with the frame's capture stamp.
+``/ballistic/segment_frame`` (extension topic, one PoseArray: the 7 segments then records.JOINT_NAMES,
+``wire.encode_segment_frame``; what com_estimator and gait_events take, so it goes first) and
+``/ballistic/segments`` (the contract's PoseArray, 7 poses, ``wire.encode_segments``), both stamped with
+the frame's capture stamp.
 
 A cloud whose point count differs from the marker set, or with wrong fields, is dropped with one warning per
 episode ("malformed message on /mocap/markers since ..."); missing markers and stamps going backwards are
@@ -27,7 +29,7 @@ from ballistic_ros.nodes.common import STREAM_QOS, BallisticNode, run_node
 
 
 class MarkerIngest(BallisticNode):
-    """Markers -> SegmentModel -> /ballistic/segments + /ballistic/joints."""
+    """Markers -> SegmentModel -> /ballistic/segment_frame + /ballistic/segments."""
 
     NODE_NAME = 'marker_ingest'
 
@@ -37,8 +39,8 @@ class MarkerIngest(BallisticNode):
         self.names = tuple(self.cfg.markers.markers)
         self.n_markers = len(self.names)
         self.markers_topic = self.topics['markers']
+        self.frame_pub = self.advertise(PoseArray, self.topics['segment_frame'], STREAM_QOS)
         self.seg_pub = self.advertise(PoseArray, self.topics['segments'], STREAM_QOS)
-        self.joints_pub = self.advertise(PoseArray, self.topics['joints'], STREAM_QOS)
         if self.topics['markers_type'] == 'marker_array':
             msg_type: Any = MarkerArray
             self._decode = self._decode_marker_array
@@ -65,8 +67,8 @@ class MarkerIngest(BallisticNode):
         frame, issues = self.model.frame(stamp, xyz)
         if issues:
             self.publish_issues(issues)
+        self.frame_pub.publish(wire.encode_segment_frame(frame))   # first: the next node waits for it
         self.seg_pub.publish(wire.encode_segments(frame))
-        self.joints_pub.publish(wire.encode_joints(frame))
 
 
 def main(argv: list[str] | None = None) -> int:
