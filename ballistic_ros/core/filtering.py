@@ -20,6 +20,9 @@ from .errors import ConfigError, InputError
 #: np.all as the bare ufunc reduction (same result, without np.all's wrapper cost at one row per call).
 _all = np.logical_and.reduce
 
+#: Rows a FixedLagFilter buffers beyond its window before it moves them (it grows for larger pushes).
+RING_ROWS = 1024
+
 #: Window of the windowed-sinc design (Hamming: ~53 dB stop band, Oppenheim & Schafer table 7.2).
 WINDOW = "hamming"
 
@@ -187,7 +190,10 @@ class FixedLagFilter:
 
     def reset(self) -> None:
         """Forget all samples (a new, unrelated stream follows)."""
-        self._hist = np.zeros((self._width - 1, self.channels))  # the newest width-1 rows (0 where bad)
+        # The rows pushed so far, in a buffer that is only moved when full (not copied at every push):
+        # rows [_end - (width - 1), _end) are the newest width-1 rows (0 where bad; zeros before the stream).
+        self._buf = np.zeros((self._width - 1 + max(RING_ROWS, self._width), self.channels))
+        self._end = self._width - 1
         self._pushed = 0
         self._emitted = 0
         self._last_bad = -1  # push index of the newest non-finite row
@@ -211,25 +217,36 @@ class FixedLagFilter:
     def push_many(self, rows: np.ndarray | Sequence[np.ndarray]) -> FilterOutput:
         """Add rows (Q, C) in order; return the (pos, vel) outputs (R, C) that became available, oldest
         first: one per push from the `lag_samples`-th of the stream on (R = Q once the filter is full)."""
-        rows = np.array(rows, dtype=float)   # a copy: bad rows are zeroed in it
+        rows = np.asarray(rows, dtype=float)
         if rows.ndim != 2 or rows.shape[1] != self.channels:
             raise InputError(f"filter samples must have shape (Q, {self.channels}), got {rows.shape}")
         count = len(rows)
         n0 = self._pushed
-        bad = ~_all(np.isfinite(rows), axis=1)
-        any_bad = bool(bad.any())
-        if any_bad:
-            rows[bad] = 0.0
         width = self._width
-        hist = np.concatenate([self._hist, rows])       # hist[j] is push n0 - (width - 1) + j
-        self._hist = hist[count:].copy()
+        keep = width - 1
+        buf = self._buf
+        if self._end + count > len(buf):   # full: move the newest width-1 rows to the front (or grow)
+            newest = buf[self._end - keep:self._end].copy()
+            if keep + count > len(buf):
+                buf = self._buf = np.zeros((keep + count + max(RING_ROWS, width), self.channels))
+            buf[:keep] = newest
+            self._end = keep
+        start = self._end - keep              # buf[start + j] is push n0 - (width - 1) + j
+        new = buf[self._end:self._end + count]
+        new[...] = rows                        # a copy: bad rows are zeroed in it
+        self._end += count
+        any_bad = not _all(np.isfinite(new), axis=None)
+        if any_bad:
+            bad = ~_all(np.isfinite(new), axis=1)
+            new[bad] = 0.0
         first = min(count, max(0, self.lag_samples - n0))   # the first push that emits an output
         self._pushed = n0 + count
         self._emitted += count - first
-        # windows[r] = hist[first + r : first + r + width] (a strided view; np.ndarray is as_strided
+        # windows[r] = buf[start + first + r : ... + width] (a strided view; np.ndarray is as_strided
         # without its Python overhead, which dominates at one row per call)
-        windows = np.ndarray((count - first, width, self.channels), hist.dtype, hist,
-                             hist.strides[0] * first, (hist.strides[0],) + hist.strides)
+        row_bytes = buf.strides[0]
+        windows = np.ndarray((count - first, width, self.channels), buf.dtype, buf,
+                             row_bytes * (start + first), (row_bytes,) + buf.strides)
         pos = self._pos_rev @ windows
         vel = self._vel_rev @ windows
         # An output is NaN when its window starts before the stream or holds a bad row: window r starts
