@@ -334,17 +334,30 @@ def quaternion_z_axis(quat: np.ndarray) -> np.ndarray:
     return np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=-1)
 
 
+def _frame_positions(raw: bytes | memoryview) -> tuple[int, bytes, int, _Endian, np.ndarray]:
+    """(stamp, bytes, first pose offset, byte order, positions (17, 3)) of a /ballistic/segment_frame."""
+    stamp, buf, at, e = _pose_array(raw, FRAME_POSES, "segment_frame")
+    positions = np.frombuffer(buf, e.f8, 7 * FRAME_POSES, at).reshape(FRAME_POSES, 7)[:, :3].astype(np.float64)
+    return stamp, buf, at, e, positions
+
+
+def decode_frame_positions(raw: bytes | memoryview) -> tuple[int, np.ndarray, np.ndarray]:
+    """(stamp, segment COMs (7, 3), joints (10, 3)) of a /ballistic/segment_frame message: what the COM
+    estimator and the landmarks need, without decoding the segment axes."""
+    stamp, _buf, _at, _e, positions = _frame_positions(raw)
+    return stamp, positions[:len(SEGMENT_NAMES)], positions[len(SEGMENT_NAMES):]
+
+
 def decode_segment_frame(raw: bytes | memoryview) -> SegmentFrame:
     """SegmentFrame from a /ballistic/segment_frame message (segment axes from the orientations)."""
     ns = len(SEGMENT_NAMES)
-    stamp, buf, at, e = _pose_array(raw, FRAME_POSES, "segment_frame")
+    stamp, buf, at, e, positions = _frame_positions(raw)
     # quaternion_z_axis row by row (the same IEEE operations in the same order, so bit for bit equal);
     # on 7 rows plain floats are several times faster than numpy.
     it = iter(e.segments.unpack_from(buf, at))
     axes: list[float] = []
     for _px, _py, _pz, x, y, z, w in zip(it, it, it, it, it, it, it):
         axes += (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
-    positions = np.frombuffer(buf, e.f8, 7 * FRAME_POSES, at).reshape(FRAME_POSES, 7)[:, :3].astype(np.float64)
     return SegmentFrame(stamp, positions[:ns], np.array(axes).reshape(ns, 3), positions[ns:])
 
 

@@ -1039,7 +1039,7 @@ def node_work(frames: np.ndarray, rate: float, params: Path, passes: int = 3) ->
             frame_raw = wire.encode_segment_frame(frame)
             wire.encode_segments(frame)
             t1 = clock()
-            samples, _issues = estimator.add(wire.decode_segment_frame(frame_raw))
+            samples, _issues = estimator.add_positions(*wire.decode_frame_positions(frame_raw))
             for s in samples:
                 wire.encode_com(s, *stance.label(s))
             t2 = clock()

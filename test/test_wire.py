@@ -249,6 +249,8 @@ def test_decoders_match_rosbags_reference(seed: int) -> None:
         seg, raw = wire.encode_segments(frame), wire.encode_segment_frame(frame)
         got = wire.decode_segment_frame(raw)
         assert_frames_identical(got, ref_decode_segment_frame(raw))
+        stamp_p, com_p, joints_p = wire.decode_frame_positions(raw)
+        assert stamp_p == got.stamp_ns and bits(com_p) == bits(got.seg_com) and bits(joints_p) == bits(got.joints)
         assert wire.pose_array_stamp(seg) == wire.pose_array_stamp(raw) == frame.stamp_ns
         com = wire.encode_com(*rand_com(rng, stamp))
         assert_com_identical(wire.decode_com(com), ref_decode_com(com))
@@ -398,7 +400,7 @@ def test_com_effort_present_is_fine_but_must_fit() -> None:
 @pytest.mark.parametrize('raw', [b'', b'\x00', b'\x00\x01\x00', b'\x01\x00\x00\x00' + bytes(400),
                                  b'\x00\x07\x00\x00' + bytes(400), b'\xff' * 500])
 def test_not_cdr(raw: bytes) -> None:
-    for decode in (wire.decode_segment_frame, wire.decode_com, wire.pose_array_stamp):
+    for decode in (wire.decode_segment_frame, wire.decode_frame_positions, wire.decode_com, wire.pose_array_stamp):
         with pytest.raises(InputError):
             decode(raw)
 

@@ -102,9 +102,14 @@ class ComEstimator:
 
     def add(self, frame: SegmentFrame) -> tuple[list[ComSample], list[QualityIssue]]:
         """Feed one segment frame (stamp order); returns the samples that became final."""
-        x = self.channels_many(np.asarray(frame.seg_com, dtype=float)[None],
-                               np.asarray(frame.joints, dtype=float)[None])
-        (samples, issues), = self.add_channels([frame.stamp_ns], x)
+        return self.add_positions(frame.stamp_ns, frame.seg_com, frame.joints)
+
+    def add_positions(self, stamp_ns: int, seg_com: np.ndarray,
+                      joints: np.ndarray) -> tuple[list[ComSample], list[QualityIssue]]:
+        """:meth:`add` of a frame given by its stamp, segment COMs (7, 3) and joints (10, 3) (m): all the
+        estimator reads of a SegmentFrame (com_estimator decodes no segment axes for it)."""
+        x = self.channels_many(np.asarray(seg_com, dtype=float)[None], np.asarray(joints, dtype=float)[None])
+        (samples, issues), = self.add_channels([stamp_ns], x)
         return list(samples), list(issues)
 
     def add_many(self, frames: Sequence[SegmentFrame]) -> tuple[list[ComSample], list[QualityIssue]]:

@@ -1,12 +1,12 @@
 """``com_estimator``: segment frames -> filtered COM relative to the stance ankle, and in the lab.
 
 Subscribes ``/ballistic/segment_frame`` (PoseArray from marker_ingest: the 7 segment poses and the joint
-centres of one marker frame, ``wire.decode_segment_frame``) and feeds the core ``ComEstimator`` (gap filling,
-fixed-lag zero-phase FIR, velocities; it resets itself when stamps go backwards). Each released sample is
-labelled by the core ``StanceTracker`` (stance foot from the heel contacts on ``/ballistic/gait_events``, COM
-along progression relative to that ankle) and published on ``/ballistic/com`` (``sensor_msgs/msg/JointState``,
-``wire.encode_com``; layout in wire.py), stamped with its frame's capture stamp, ``cfg.lag_s`` (+ one
-sample) after the frame.
+centres of one marker frame; ``wire.decode_frame_positions`` reads the positions) and feeds the core
+``ComEstimator`` (gap filling, fixed-lag zero-phase FIR, velocities; it resets itself when stamps go
+backwards). Each released sample is labelled by the core ``StanceTracker`` (stance foot from the heel
+contacts on ``/ballistic/gait_events``, COM along progression relative to that ankle) and published on
+``/ballistic/com`` (``sensor_msgs/msg/JointState``, ``wire.encode_com``; layout in wire.py), stamped with
+its frame's capture stamp, ``cfg.lag_s`` (+ one sample) after the frame.
 """
 from __future__ import annotations
 
@@ -37,9 +37,9 @@ class ComEstimatorNode(BallisticNode):
         self.subscribe(DiagnosticArray, self.topics['gait_events'], self.on_event, EVENT_QOS)
 
     def on_frame(self, raw: bytes) -> None:
-        frame = wire.decode_segment_frame(raw)
-        self.seen(frame.stamp_ns, self.frame_topic)
-        samples, issues = self.estimator.add(frame)
+        stamp, seg_com, joints = wire.decode_frame_positions(raw)
+        self.seen(stamp, self.frame_topic)
+        samples, issues = self.estimator.add_positions(stamp, seg_com, joints)
         if issues:
             self.publish_issues(issues)
         for s in samples:

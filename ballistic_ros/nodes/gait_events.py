@@ -67,8 +67,8 @@ class GaitEventsNode(BallisticNode):
         return on_load
 
     def on_frame(self, raw: bytes) -> None:
-        frame = wire.decode_segment_frame(raw)
-        self._feed(self.merge.push(LANDMARKS, frame.stamp_ns, frame.joints, time.monotonic()))
+        stamp, _seg_com, joints = wire.decode_frame_positions(raw)
+        self._feed(self.merge.push(LANDMARKS, stamp, joints, time.monotonic()))
 
     def poll(self, now: float | None = None) -> None:
         """The watchdog, and the samples that waited for a topic that has gone quiet."""
