@@ -184,3 +184,31 @@ def test_mean_point_equals_numpy_mean_bit_for_bit(count: int) -> None:
     rng = np.random.default_rng(count)
     pts = [rng.normal(size=(50, 3)) * 10.0 ** rng.integers(-3, 3) for _ in range(count)]
     np.testing.assert_array_equal(_FUNCTIONS["mean"](pts, {}), np.mean(np.stack(pts), axis=0))
+
+
+def test_coincident_segment_ends_give_nan_axes_not_warnings() -> None:
+    """A segment whose two ends coincide (or whose length underflows) has a NaN axis, its COM stays the
+    point, the other segments are untouched, and a batch mixing such frames equals frame-by-frame."""
+    cfg = _cfg()
+    model = SegmentModel(cfg)
+    names = cfg.markers.markers
+    base = _markers(cfg)
+    good, _ = model.frame(0, base)
+    same = base.copy()
+    same[names.index("L_KNE")] = same[names.index("L_GTR")]          # thigh_l: hip == knee
+    tiny = base.copy()
+    tiny[names.index("R_KNE")] = (0.0, 0.2, 0.5)
+    tiny[names.index("R_ANK")] = (1e-170, 0.2, 0.5)   # shank_r: ends differ, but the squared length underflows
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        frames = [model.frame(i * 10_000_000, x)[0] for i, x in enumerate((base, same, tiny, base))]
+        batch = SegmentModel(cfg).batch([i * 10_000_000 for i in range(4)], np.stack([base, same, tiny, base]))
+    thigh, shank = SEGMENT_NAMES.index("thigh_l"), SEGMENT_NAMES.index("shank_r")
+    assert np.isnan(frames[1].seg_axis[thigh]).all() and np.isnan(frames[2].seg_axis[shank]).all()
+    np.testing.assert_array_equal(frames[1].seg_com[thigh], base[names.index("L_GTR")])
+    others = [k for k, name in enumerate(SEGMENT_NAMES) if name not in ("thigh_l", "shank_l")]   # the knee moved
+    np.testing.assert_array_equal(frames[1].seg_axis[others], good.seg_axis[others])
+    for one, many in zip(frames, batch.frames):
+        np.testing.assert_array_equal(one.seg_axis, many.seg_axis)
+        np.testing.assert_array_equal(one.seg_com, many.seg_com)

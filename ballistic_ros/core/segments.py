@@ -24,11 +24,16 @@ _AXIS_SIGN = {"hat": 1.0, "thigh_l": -1.0, "shank_l": -1.0, "foot_l": 1.0,
 
 def clean_markers(xyz: np.ndarray) -> np.ndarray:
     """Copy of markers (..., N, 3) with missing ones as NaN: any NaN, or exactly (0,0,0)."""
+    return _clean(xyz)[0]
+
+
+def _clean(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`clean_markers` and its missing-marker mask (..., N)."""
     out = np.array(xyz, dtype=float)
     # ufunc reductions rather than np.all/np.any: the same values, less overhead per live frame
     missing = _all(out == 0.0, axis=-1) | ~_all(np.isfinite(out), axis=-1)
     out[missing] = np.nan
-    return out
+    return out, missing
 
 
 def axis_to_quaternion(axis: np.ndarray) -> np.ndarray:
@@ -110,8 +115,12 @@ class SegmentModel:
         vec = pts.take(self._end_rows, axis=-2) - origin
         seg_com = origin + self._com_fraction_col * vec
         length = np.sqrt(np.add.reduce(vec * vec, axis=-1, keepdims=True))   # as np.linalg.norm computes it
-        seg_axis = np.full(vec.shape, np.nan)   # NaN where the length is 0 (coincident ends)
-        np.divide(self._axis_sign_col * vec, length, out=seg_axis, where=length != 0)
+        if _all(length, axis=None):   # no zero length (NaN counts as nonzero): the plain division
+            seg_axis = self._axis_sign_col * vec / length
+        else:                           # coincident ends (or an underflowing length): NaN there
+            with np.errstate(invalid="ignore", divide="ignore"):
+                seg_axis = self._axis_sign_col * vec / length
+            seg_axis[(length == 0)[..., 0]] = np.nan
         joints = pts.take(self._joint_rows, axis=-2)
         return seg_com, seg_axis, joints
 
@@ -150,10 +159,10 @@ class SegmentModel:
         if not stamps:
             empty = np.zeros((0, len(SEGMENT_NAMES), 3))
             return SegmentBatch([], [], empty, empty.copy(), np.zeros((0, len(JOINT_NAMES), 3)))
-        clean = clean_markers(xyz)   # a missing marker is all NaN from here on
+        clean, absent = _clean(xyz)   # a missing marker is all NaN from here on
         seg_com, seg_axis, joints = self._geometry(clean)
-        missing = np.isnan(clean.take(self._needed_idx, axis=1)[..., 0])   # (T, n_needed): rows are all NaN
-        any_missing = missing.any(axis=1).tolist()
+        missing = absent.take(self._needed_idx, axis=1)   # (T, n_needed)
+        any_missing = missing.any(axis=1).tolist() if absent.any() else [False] * len(stamps)
         names = self.needed
         frames: list[SegmentFrame] = []
         issues_of: list[list[QualityIssue]] = []
