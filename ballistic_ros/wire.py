@@ -86,8 +86,8 @@ def deserialize(raw: bytes | memoryview, msgtype: str) -> Any:
 
 
 # -- fixed-layout CDR (the marker-rate topics) --------------------------------------------
-# /ballistic/segments, /ballistic/segment_frame and /ballistic/com are encoded and decoded here with struct and
-# numpy instead of rosbags message objects (same style as the bagio fast paths): little-endian CDR
+# /ballistic/segments, /ballistic/segment_frame and /ballistic/com are encoded and decoded here with struct
+# and numpy instead of rosbags message objects (same style as the bagio fast paths): little-endian CDR
 # (encapsulation header 00 01 00 00), alignment counted from the end of that 4-byte header, strings as
 # uint32 length (NUL included) + bytes + NUL, sequences as uint32 count + elements, float64 aligned to 8,
 # padding bytes zero. The encoders are byte-identical to ``TS.serialize_cdr`` of the same message

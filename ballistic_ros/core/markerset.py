@@ -189,7 +189,7 @@ class MarkerSet:
         return slots, rows, tuple(steps)
 
     def evaluate_array(self, xyz: np.ndarray, ctx: Mapping[str, float] | None = None) -> np.ndarray:
-        """All markers and points (..., R, 3), row :attr:`slots`\[name], from markers xyz (..., N, 3).
+        """All markers and points (..., R, 3) from markers xyz (..., N, 3); a name is row ``slots[name]``.
 
         One array instead of a dict of arrays, so callers gather segment ends and joints with one
         index each (the live nodes evaluate one frame at a time)."""

@@ -7,7 +7,7 @@ filtering the COM equals computing it from filtered markers.
 """
 from __future__ import annotations
 
-from typing import Mapping, NamedTuple, Sequence
+from typing import Mapping, NamedTuple, Sequence, cast
 
 import numpy as np
 
@@ -20,6 +20,10 @@ from .records import JOINT_NAMES, NS_PER_S, SEGMENT_NAMES, QualityIssue, Segment
 #: forward along the foot (heel->toe).
 _AXIS_SIGN = {"hat": 1.0, "thigh_l": -1.0, "shank_l": -1.0, "foot_l": 1.0,
               "thigh_r": -1.0, "shank_r": -1.0, "foot_r": 1.0}
+
+
+#: np.all as the bare ufunc reduction (the same result, without np.all's wrapper cost at one frame per call).
+_all = np.logical_and.reduce
 
 
 def clean_markers(xyz: np.ndarray) -> np.ndarray:
@@ -50,8 +54,6 @@ def axis_to_quaternion(axis: np.ndarray) -> np.ndarray:
     norm = np.linalg.norm(q, axis=-1, keepdims=True)
     return q / norm
 
-
-_all = np.logical_and.reduce
 
 #: The issues of a frame without any (shared: never appended to).
 _NO_ISSUES: list[QualityIssue] = []
@@ -162,7 +164,8 @@ class SegmentModel:
         clean, absent = _clean(xyz)   # a missing marker is all NaN from here on
         seg_com, seg_axis, joints = self._geometry(clean)
         missing = absent.take(self._needed_idx, axis=1)   # (T, n_needed)
-        any_missing = missing.any(axis=1).tolist() if absent.any() else [False] * len(stamps)
+        any_missing: list[bool] = (cast(list[bool], missing.any(axis=1).tolist()) if absent.any()
+                                   else [False] * len(stamps))
         names = self.needed
         frames: list[SegmentFrame] = []
         issues_of: list[list[QualityIssue]] = []

@@ -7,7 +7,8 @@ core/pipeline.py, the one the offline Pipeline runs) with the *configured* topic
 (so remapping a topic does not change the configuration). When the stage takes landmarks
 (``add_landmarks``: kinematic / auto sources and the load-kinematic cross-check) the node also subscribes
 ``/ballistic/segment_frame`` (its joint centres and foot landmarks); with ``events.source: reference`` it
-subscribes ``topics.reference_events`` and passes the annotated events to the stage (the Pipeline's ``add_reference_event``).
+subscribes ``topics.reference_events`` and passes the annotated events to the stage (the Pipeline's
+``add_reference_event``).
 
 The load samples and the landmarks go through a :class:`~ballistic_ros.core.stream_merge.StampMerge`
 before the stage: it hands them on in capture-stamp order across topics, waiting for a topic only while it
