@@ -50,6 +50,7 @@ def test_node_sections_and_overrides_overlay(tmp_path: Path) -> None:
     ("filtr:\n  cutoff_hz: 6.0", "filtr.cutoff_hz: unknown parameter"),
     ("anthropometry:\n  table: winter", "anthropometry.table"),
     ("markers:\n  points:\n    mid_hip: mean(L_GTR, R_XYZ)", "R_XYZ"),
+    ("topics:\n  joints: /my/joints", "topics.joints: no longer a parameter; .*topics.segment_frame"),
 ])
 def test_bad_parameters_name_themselves(tmp_path: Path, body: str, match: str) -> None:
     p = _params(tmp_path, "body_mass_kg: 62.0\nheight_m: 1.75\n" + body)

@@ -218,6 +218,11 @@ def resolve(flat: Mapping[str, Any]) -> Config:
         topics=topics, params=p)
 
 
+#: Parameters that were replaced, and what replaces them (refused with that line, not silently ignored).
+_REPLACED = {"topics.joints": "the joint centres travel in topics.segment_frame (/ballistic/segment_frame), "
+                              "one message per frame with the segment poses"}
+
+
 def resolve_flat(params_files: Iterable[str | os.PathLike[str]] = (),
                  overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The flat parameter dict after overlaying defaults, marker set, files and overrides."""
@@ -228,6 +233,8 @@ def resolve_flat(params_files: Iterable[str | os.PathLike[str]] = (),
     user.update(overrides or {})
     known = set(base) | {"markers.set_name", "markers.names", "markers.approximations"}
     for key in user:
+        if key in _REPLACED:
+            raise ConfigError(f"{key}: no longer a parameter; {_REPLACED[key]}")
         if key in known or key.startswith(("markers.", "anthropometry.", "subject_measurements.", "topics."))\
                 or key.startswith(_FOREIGN_PREFIXES):
             continue
