@@ -789,8 +789,9 @@ class _Sink:
         com_rows: list[str] = []
         for r in recs:
             if isinstance(r, SegmentFrame):
-                w(self.t_segments, r.stamp_ns, wire.encode_segments(r))
-                w(self.t_frame, r.stamp_ns, wire.encode_segment_frame(r))
+                seg_raw, frame_raw = wire.encode_segments_and_frame(r)
+                w(self.t_segments, r.stamp_ns, seg_raw)
+                w(self.t_frame, r.stamp_ns, frame_raw)
                 if r.missing:
                     self.missing.append((r.stamp_ns, r.missing))
                 if r.stamp_ns > self.newest_ns:

@@ -292,20 +292,33 @@ def encode_segments(frame: SegmentFrame) -> bytes:
         raise _shape_error(frame, "segments", False) or _encode_error("segments", frame.stamp_ns, exc) from None
 
 
-def encode_segment_frame(frame: SegmentFrame) -> bytes:
-    """/ballistic/segment_frame PoseArray: the segment poses of :func:`encode_segments`, then the joints."""
+def _encode_frame(frame: SegmentFrame, with_segments: bool) -> tuple[bytes, bytes]:
+    """(/ballistic/segments or b'' unless ``with_segments``, /ballistic/segment_frame) of a frame."""
     try:
         com, axis, rows = frame.seg_com.tolist(), frame.seg_axis.tolist(), frame.joints.tolist()
     except AttributeError:  # array-likes that are not ndarrays
-        return encode_segment_frame(_as_arrays(frame, "segment_frame"))
+        return _encode_frame(_as_arrays(frame, "segment_frame"), with_segments)
     try:
         if len(com) != len(SEGMENT_NAMES) or len(rows) != len(JOINT_NAMES):
             raise InputError(f"segment_frame: needs {len(SEGMENT_NAMES)} segments and {len(JOINT_NAMES)} joints, "
                              f"got {len(com)} and {len(rows)}")
-        return _pack_pose_array(frame.stamp_ns, FRAME_POSES, _segment_values(com, axis) + _joint_values(rows))
+        seg = _segment_values(com, axis)
+        return (_pack_pose_array(frame.stamp_ns, len(com), seg) if with_segments else b"",
+                _pack_pose_array(frame.stamp_ns, FRAME_POSES, seg + _joint_values(rows)))
     except _ENCODE_ERRORS as exc:
         raise (_shape_error(frame, "segment_frame", True)
                or _encode_error("segment_frame", frame.stamp_ns, exc)) from None
+
+
+def encode_segment_frame(frame: SegmentFrame) -> bytes:
+    """/ballistic/segment_frame PoseArray: the segment poses of :func:`encode_segments`, then the joints."""
+    return _encode_frame(frame, False)[1]
+
+
+def encode_segments_and_frame(frame: SegmentFrame) -> tuple[bytes, bytes]:
+    """(:func:`encode_segments`, :func:`encode_segment_frame`) of a 7-segment frame, the segment poses
+    computed once (the converter writes both topics for every frame)."""
+    return _encode_frame(frame, True)
 
 
 def _pose_array(raw: bytes | memoryview, count: int, what: str) -> tuple[int, bytes, int, _Endian]:

@@ -179,6 +179,7 @@ def test_segments_and_segment_frame_bytes_equal_rosbags(seed: int) -> None:
         frame = rand_frame(rng, stamp)
         assert wire.encode_segments(frame) == ref_encode_segments(frame)
         assert wire.encode_segment_frame(frame) == ref_encode_segment_frame(frame)
+        assert wire.encode_segments_and_frame(frame) == (ref_encode_segments(frame), ref_encode_segment_frame(frame))
     assert wire.FRAME_POSES == len(SEGMENT_NAMES) + len(JOINT_NAMES) == 17
 
 
