@@ -757,6 +757,17 @@ def _outputs(out: Path) -> dict[str, Any]:
     return {**files, 'derived': _bag_messages(out / 'derived'), 'topics': bagio.bag_topics(out / 'derived')}
 
 
+def _assert_same_outputs(got_dir: Path, want_dir: Path, got: Any = None, want: Any = None) -> None:
+    """Two conversions wrote the same outputs (and, given their results, the same steps and issues)."""
+    got_out, want_out = _outputs(got_dir), _outputs(want_dir)
+    assert got_out.keys() == want_out.keys()
+    for key in want_out:
+        assert got_out[key] == want_out[key], key
+    if got is not None:
+        assert [s.values() for s in got.steps] == [s.values() for s in want.steps]
+        assert got.quality_issues == want.quality_issues
+
+
 def _awkward_bag(path: Path, storage: str, load_latency_ns: int = 0) -> Path:
     """Markers with occlusions (NaN and zeros), dropped frames, a frame of another width, a load topic
     silent for 1 s, truncated load messages, reference events, and a bag loop (header stamps jump back
@@ -833,12 +844,7 @@ def test_sliced_conversion_equals_message_by_message(tmp_path: Path, monkeypatch
     else:
         assert counts[0] <= counts[1] // 10, counts
     reference = convert.convert_bag(bag, tmp_path / 'per_message', cfg, storage, per_message=True)
-    got, want = _outputs(tmp_path / 'sliced'), _outputs(tmp_path / 'per_message')
-    assert got.keys() == want.keys()
-    for key in want:
-        assert got[key] == want[key], key
-    assert [s.values() for s in sliced.steps] == [s.values() for s in reference.steps]
-    assert sliced.quality_issues == reference.quality_issues
+    _assert_same_outputs(tmp_path / 'sliced', tmp_path / 'per_message', sliced, reference)
     # the bag is awkward enough: steps, bridged and invalid COM, the bag loop, the odd frame and the
     # truncated messages all show
     com = _rows(tmp_path / 'sliced' / 'com.csv')[1:]
@@ -869,12 +875,7 @@ def test_reader_process_equals_reading_in_process(tmp_path: Path, monkeypatch: p
     monkeypatch.setattr(convert, 'READER_PROCESS_MESSAGES', 0)
     child = convert.convert_bag(bag, tmp_path / 'child', cfg, storage)
     assert len(started) == 1
-    got, want = _outputs(tmp_path / 'child'), _outputs(tmp_path / 'here')
-    assert got.keys() == want.keys()
-    for key in want:
-        assert got[key] == want[key], key
-    assert [s.values() for s in child.steps] == [s.values() for s in here.steps]
-    assert child.quality_issues == here.quality_issues
+    _assert_same_outputs(tmp_path / 'child', tmp_path / 'here', child, here)
 
 
 def test_reader_process_reports_a_corrupt_bag(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
@@ -912,6 +913,4 @@ def test_reader_process_that_cannot_start_falls_back(tmp_path: Path, monkeypatch
         chunk_decode.ReaderProcess(bag, chunk_decode.DecodeSpec({}, '', ()), 10)
     monkeypatch.setattr(convert, 'READER_PROCESS_MESSAGES', 0)
     convert.convert_bag(bag, tmp_path / 'fallback', cfg)
-    got, want = _outputs(tmp_path / 'fallback'), _outputs(tmp_path / 'here')
-    for key in want:
-        assert got[key] == want[key], key
+    _assert_same_outputs(tmp_path / 'fallback', tmp_path / 'here')
