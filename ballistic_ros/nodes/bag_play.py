@@ -24,7 +24,7 @@ for explicitness). A reliable publisher matches both reliable and best-effort su
 ``--rate 0``: as fast as possible, with flow control. What is guaranteed drop-free, and what is not:
 
 * The player and the transport lose nothing: the publisher is reliable and every ``--window`` messages
-  (default 100, never more than the history depth of 1000) the player blocks on
+  (default 500, half the history depth of 1000, never more than it) the player blocks on
   ``Publisher.wait_for_all_acked`` until every matched subscription has acknowledged everything sent, so a
   sample lost on the way (e.g. a full shared-memory or socket buffer) is still in the publisher's history
   when the subscriber asks for it again. At the end of the bag (any rate) it waits for all
@@ -36,9 +36,9 @@ for explicitness). A reliable publisher matches both reliable and best-effort su
   receives every message (it buffers what its callback has not taken yet); a KEEP_LAST subscription loses
   the oldest unread message once its callback falls behind by more than its depth. A subscriber that must
   see everything at ``--rate 0`` uses KEEP_ALL, or a depth at least the backlog it can build up.
-* Speed: without subscribers ~20k messages/s; with one subscriber process the acknowledgement rounds pace it
-  to ~4-5k messages/s here (21000 PointCloud2/WrenchStamped messages in ~5 s, none lost with KEEP_ALL or
-  KEEP_LAST 1000 subscriptions).
+* Speed here: the player spends about 20-25 us of CPU per message, most of it in ``publish``; with one bare
+  subscriber process ``--rate 0`` plays ``bags/demo`` (18,796 PointCloud2/WrenchStamped messages) in about
+  0.65 s, 14x real time, none lost (window 100: 1.4 s; each window waits about one 2 ms heartbeat).
 
 ``--clock``: publishes ``rosgraph_msgs/msg/Clock`` on ``/clock`` (reliable, depth 10; matches the best-effort
 subscription of ``use_sim_time`` nodes) with the bag time: before a message whenever the bag time moved on
@@ -85,6 +85,9 @@ CLOCK_MIN_STEP_NS = 1_000_000  # publish /clock before a message when bag time m
 CLOCK_WALL_PERIOD_S = 0.01  # and at 100 Hz wall time while waiting
 SLEEP_SLICE_S = 0.01  # longest uninterrupted sleep (keeps SIGINT/SIGTERM handling prompt)
 ACK_SLICE_S = 0.1
+# rclpy's Context.ok() takes a lock (about 3 us); once per message it was a third of the player's own CPU at
+# --rate 20. SIGINT/SIGTERM also set the stop event, checked every message.
+CONTEXT_CHECK_EVERY = 256
 ACK_TIMEOUT_S = 10.0  # per wait for acknowledgements; a subscriber that never acks is given up on
 
 
@@ -128,8 +131,8 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
     qos.add_argument('--qos-best-effort', dest='reliable', action='store_false',
                      help='best-effort publishers (no flow control at --rate 0)')
     parser.add_argument('--qos-depth', type=int, default=1000, metavar='D', help='history depth (1000)')
-    parser.add_argument('--window', type=int, default=100, metavar='W',
-                        help='at --rate 0, wait for acknowledgements every W messages')
+    parser.add_argument('--window', type=int, default=500, metavar='W',
+                        help='at --rate 0, wait for acknowledgements every W messages (500)')
     args = parser.parse_args(list(argv))
     if args.rate < 0:
         parser.error('--rate must be >= 0')
@@ -221,10 +224,10 @@ class BagPlayer(Node):
 
     def _wait_until(self, wall_target: float, bag_of_wall: Any) -> None:
         """Sleep until the monotonic time ``wall_target``, publishing /clock at >= 100 Hz meanwhile."""
-        while self._running():
+        while True:
             now = time.monotonic()
             left = wall_target - now
-            if left <= 0:
+            if left <= 0 or not self._running():  # due (the usual case when behind): no lock taken
                 return
             if self.clock_pub is not None and now - self._last_clock_wall >= CLOCK_WALL_PERIOD_S:
                 bag_now = bag_of_wall(now)
@@ -301,15 +304,18 @@ class BagPlayer(Node):
             return first_ns + int((now - wall0) * rate * 1e9)
 
         topics = list(self.pubs)
-        for topic, _msgtype, log_ns, raw in bagio.iter_raw(self.args.bag, topics, start_ns=self.start_ns):
-            if not self._running():
+        stopped = self._stop.is_set
+        messages = bagio.iter_raw(self.args.bag, topics, start_ns=self.start_ns)
+        for i, (topic, _msgtype, log_ns, raw) in enumerate(messages):
+            # the stop event every message; the context (a lock) every CONTEXT_CHECK_EVERY messages
+            if stopped() or (i % CONTEXT_CHECK_EVERY == 0 and not self.context.ok()):
                 return
             if first_ns is None:
                 first_ns = log_ns
                 wall0 = time.monotonic()
             if rate > 0:
                 self._wait_until(wall0 + (log_ns - first_ns) / (rate * 1e9), bag_of_wall)
-                if not self._running():
+                if stopped():
                     return
             if self.clock_pub is not None:
                 self._clock_before(log_ns)
