@@ -201,6 +201,38 @@ def test_truncated_and_garbage_messages_are_input_errors() -> None:
         bagio.encode_pointcloud_xyz(T0, np.ones((14, 2)))
 
 
+def _wrench_outcome(decode, raw: bytes) -> object:
+    try:
+        return decode(raw)
+    except InputError as err:
+        return ('InputError', str(err))
+
+
+def test_wrench_direct_path_equals_the_cdr_reader() -> None:
+    """decode_wrench_fz's little-endian direct path gives what the general CDR reader gives (values or the
+    same error) for every frame id length across the 8-byte alignment, both endiannesses (rosbags'
+    serialiser) and every truncation."""
+    store = bagio.default_typestore()
+    types = store.types
+    seen_direct = 0
+    for n in range(0, 18):
+        frame_id = 'f' * n
+        for little in (True, False):
+            header = types['std_msgs/msg/Header'](
+                stamp=types['builtin_interfaces/msg/Time'](sec=1_700_000_000, nanosec=123_456_789), frame_id=frame_id)
+            vec = types['geometry_msgs/msg/Vector3']
+            msg = types['geometry_msgs/msg/WrenchStamped'](header=header, wrench=types['geometry_msgs/msg/Wrench'](
+                force=vec(x=1.5, y=-2.25, z=612.125 + n), torque=vec(x=0.5, y=0.25, z=-0.125)))
+            raw = bytes(store.serialize_cdr(msg, 'geometry_msgs/msg/WrenchStamped', little_endian=little))
+            assert bagio.decode_wrench_fz(raw) == (T0, frame_id, 612.125 + n)
+            seen_direct += little
+            for cut in range(len(raw)):
+                assert _wrench_outcome(bagio.decode_wrench_fz, raw[:cut]) == \
+                    _wrench_outcome(bagio._decode_wrench_fz_cdr, raw[:cut]), (n, little, cut)
+            assert bagio.decode_wrench_fz(bytearray(raw)) == bagio.decode_wrench_fz(memoryview(raw))
+    assert seen_direct == 18
+
+
 def test_write_msg_generic_and_qos(tmp_path: Path) -> None:
     store = bagio.default_typestore()
     types = store.types
