@@ -49,7 +49,11 @@ What it measures, in one run (every process is ours, started by pid and stopped 
    processes for every R. Counts ``/ballistic/steps`` and ``/ballistic/com`` at a subscriber and compares them
    with the offline result of the bag (``convert.iter_records``: its steps; its COM samples minus the K+1 that
    only a flush releases) and with rate 1. Headroom = the largest R such that it and every lower R lose
-   nothing and give the offline steps.
+   nothing and give the offline steps. Its named baseline, measured just before at the same R: the
+   **replay floor**, ``bag_play --rate R`` into one bare subscriber process of the same five input topics
+   (raw, EventsExecutor; it records each message's stamp and receipt time and nothing else), the pace the
+   player and the transport allow on this machine. The table prints the pipeline's effective rate over the
+   floor's.
 
 Environment: ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and a random ``ROS_DOMAIN_ID`` (``--domain-id`` to
 force one), ``AMENT_PREFIX_PATH`` = ``install/`` then the venv, ``PYTHONPATH`` = the repository first (the
@@ -169,18 +173,18 @@ def role_relay(args: argparse.Namespace) -> int:
 def role_sub(args: argparse.Namespace) -> int:
     """Measuring subscriber: receive time (wall ns at callback entry) and header stamp of every message.
 
-    ``--topics NAME:TYPE ...`` with TYPE pc2 | com | steps | warnings. On SIGINT it writes ``--out`` (JSON):
+    ``--topics NAME:TYPE ...`` with TYPE pc2 | com | steps | warnings | pose | wrench. On SIGINT it writes ``--out`` (JSON):
     per topic recv_ns and stamp_ns; com also the interpolated / NaN flags; steps the value dicts.
     """
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from geometry_msgs.msg import PoseArray
+    from geometry_msgs.msg import PoseArray, WrenchStamped
     from sensor_msgs.msg import JointState, PointCloud2
     rclpy.init()
     node = rclpy.create_node('bench_sub')
     types = {'pc2': PointCloud2, 'com': JointState, 'steps': DiagnosticArray, 'warnings': DiagnosticArray,
-             'pose': PoseArray}
+             'pose': PoseArray, 'wrench': WrenchStamped}
     store: dict[str, dict[str, list[Any]]] = {}
     subs = {}
     now_ns = time.time_ns
@@ -852,6 +856,64 @@ class Replay:
     live_steps: list[dict[str, str]] = field(default_factory=list)
 
 
+@dataclass
+class Floor:
+    """The replay floor at one rate: bag_play -> one bare subscriber of the same input topics."""
+    rate: float
+    ok: bool = True
+    error: str = ''
+    received: int = 0
+    expected: int = 0
+    effective_rate: float = 0.0          # stamp span / receipt span of every input message
+    cpu_s: dict[str, float] = field(default_factory=dict)
+    foreign_pct: float = 0.0
+    attempts: int = 1
+
+
+def floor_run(rate: float, bag: Path, env: dict[str, str], tmp: Path) -> Floor:
+    """The named baseline of the replay: ``bag_play --rate R`` into one rclpy process that subscribes the
+    five input topics (raw, KEEP_ALL-deep, EventsExecutor) and only records each message's stamp and
+    receipt time (bench_sub). The pace the transport alone allows on this machine; the pipeline's four
+    nodes receive the same messages and then work on them."""
+    from ballistic_ros import bagio
+    flo = Floor(rate)
+    log_dir = tmp / 'logs' / f'floor-{rate:g}'
+    log_dir.mkdir(parents=True, exist_ok=True)
+    procs = Procs(env, log_dir)
+    sub_out = log_dir / 'sub.json'
+    kinds = {t: ('pc2' if t == MARKERS_TOPIC else 'wrench') for t in INPUT_TOPICS}
+    flo.expected = sum(1 for _ in bagio.iter_raw(bag, topics=list(INPUT_TOPICS)))
+    try:
+        sub = procs.role('bench_sub', 'sub', '--out', str(sub_out), '--topics', *[f'{t}:{k}' for t, k in kinds.items()])
+        wait_ready([lambda: [] if 'ready bench_sub' in sub.output() else ['bench_sub not ready']], [sub])
+        tb0, b0, sub_c0 = time.monotonic(), busy_s(), cpu_s(sub.pid) or 0.0
+        player = procs.start('bag_play', [str(locate('bag_play')), str(bag), '--rate', f'{rate:g}',
+                                          '--wait-subscribers', '1', '--topics', *INPUT_TOPICS], watch=True)
+        play_c = 0.0
+        end = time.monotonic() + 60.0
+        while player.alive() and time.monotonic() < end:
+            play_c = cpu_s(player.pid) or play_c
+            time.sleep(0.02)
+        rc = player.popen.wait(1.0)
+        if rc != 0:
+            raise RuntimeError(f'bag_play exited {rc}:\n{player.output()[-2000:]}')
+        wait_quiet(lambda: sum(sub_count(sub, t) for t in INPUT_TOPICS), quiet=1.0, timeout=20.0)
+        flo.cpu_s = {'bench_sub': (cpu_s(sub.pid) or 0.0) - sub_c0, 'bag_play': play_c}
+        flo.foreign_pct = foreign_pct(b0, busy_s(), sum(flo.cpu_s.values()), time.monotonic() - tb0)
+        data = stop_and_read(sub, sub_out)
+    except Exception as err:  # noqa: BLE001
+        flo.ok, flo.error = False, f'{type(err).__name__}: {err}'
+        return flo
+    finally:
+        procs.stop_all()
+    recv = [r for t in INPUT_TOPICS for r in data[t]['recv_ns']]
+    stamps = [s for t in INPUT_TOPICS for s in data[t]['stamp_ns']]
+    flo.received = len(recv)
+    if len(recv) > 1:
+        flo.effective_rate = (max(stamps) - min(stamps)) / (max(recv) - min(recv))
+    return flo
+
+
 def offline_reference(bag: Path, params: Path) -> tuple[list[dict[str, str]], int, float]:
     """(offline step values, live COM count expected, bag duration s): convert.iter_records over the bag."""
     from ballistic_ros import bagio
@@ -1065,17 +1127,27 @@ def print_node_work(work: list[dict[str, Any]], runs: list[Run]) -> None:
               f'({w["com_estimator_us"] / hop_us:.2f} x); relay hop {hop_us:.0f} us')
 
 
-def print_replay_table(reps: list[Replay], offline_steps: int, offline_com: int) -> float:
+def print_replay_table(reps: list[Replay], floors: dict[float, Floor], offline_steps: int,
+                       offline_com: int) -> float:
     print(f'\nReplay headroom: bag_play bags/demo --rate R -> 4 nodes (separate processes). Offline: '
-          f'{offline_steps} steps, {offline_com} COM samples expected live (offline minus the K+1 a flush releases).')
+          f'{offline_steps} steps, {offline_com} COM samples expected live (offline minus the K+1 a flush releases).\n'
+          f'Floor (the named baseline, same run): bag_play --rate R -> one bare subscriber of the same '
+          f'{len(INPUT_TOPICS)} input topics (records stamps only).')
     hdr = (f'{"R":>5} | {"steps":>5} {"=offline":>8} | {"com":>5} {"missing":>7} | {"play s":>6} {"eff. R":>6} | '
-           f'{"others":>6} | CPU s: marker_ingest com_estimator gait_events checker (bag_play)')
+           f'{"floor R":>7} {"lost":>4} {"ratio":>5} | {"others":>6} | CPU s: marker_ingest com_estimator '
+           f'gait_events checker (bag_play)')
     print(hdr)
     print('-' * len(hdr))
     ref = next((r.com for r in reps if r.rate == 1 and r.ok), offline_com)
     best = best_effective = 0.0
     chain_ok = True
     for r in sorted(reps, key=lambda r: r.rate):
+        flo = floors.get(r.rate)
+        if flo is not None and flo.ok:
+            ratio = r.effective_rate / flo.effective_rate if flo.effective_rate > 0 else float('nan')
+            floor_txt = f'{flo.effective_rate:>7.1f} {flo.expected - flo.received:>4} {ratio:>5.2f}'
+        else:
+            floor_txt = f'{"FAILED" if flo is not None else "-":>7} {"":>4} {"":>5}'
         if not r.ok:
             print(f'{r.rate:>5g} | FAILED: {r.error.splitlines()[0][:120]}')
             chain_ok = False
@@ -1088,10 +1160,13 @@ def print_replay_table(reps: list[Replay], offline_steps: int, offline_com: int)
             chain_ok = False
         cpu = ' '.join(f'{r.cpu_s.get(n, float("nan")):.2f}' for n in NODES4)
         print(f'{r.rate:>5g} | {r.steps:>5} {"yes" if r.steps_equal_offline else "NO":>8} | {r.com:>5} '
-              f'{offline_com - r.com:>7} | {r.play_wall_s:>6.2f} {r.effective_rate:>6.1f} | {r.foreign_pct:>6.0f} | '
-              f'{cpu} ({r.cpu_s.get("bag_play", float("nan")):.2f})')
+              f'{offline_com - r.com:>7} | {r.play_wall_s:>6.2f} {r.effective_rate:>6.1f} | {floor_txt} | '
+              f'{r.foreign_pct:>6.0f} | {cpu} ({r.cpu_s.get("bag_play", float("nan")):.2f})')
+    best_floor = max((f.effective_rate for f in floors.values() if f.ok and f.received == f.expected), default=0.0)
     print(f'Largest rate with zero drops (and all lower rates too): {best:g} requested, '
-          f'{best_effective:.1f} effective (bag time / replay wall time) (goal >= 20)')
+          f'{best_effective:.1f} effective (bag time / replay wall time) (goal >= 20); the floor reached '
+          f'{best_floor:.1f} effective without loss ({best_effective / best_floor if best_floor else float("nan"):.2f} '
+          f'of it)')
     for r in sorted(reps, key=lambda r: r.rate):
         for d in r.step_diffs[:3]:
             print(f'  [R={r.rate:g}] {d[:230]}')
@@ -1197,8 +1272,14 @@ def main(argv: list[str] | None = None) -> int:
         if not args.no_replay:
             bag, params = src / 'bags' / 'demo', src / 'bags' / 'demo.yaml'
             off_steps, off_com, duration = offline_reference(bag, params)
-            reps = []
+            reps, floors = [], {}
             for rate in [1.0, *args.replay_rates]:
+                t = time.monotonic()
+                flo = best_of(lambda: floor_run(rate, bag, env, tmp), args.retries, args.busy_threshold)
+                floors[rate] = flo
+                status = (f'{flo.received} of {flo.expected} messages, {flo.effective_rate:.1f}x' if flo.ok
+                          else f'FAILED {flo.error.splitlines()[0][:100]}')
+                print(f'  floor  R={rate:g}: {status} ({time.monotonic() - t:.0f} s)', flush=True)
                 t = time.monotonic()
                 rep = best_of(lambda: replay_run(rate, bag, params, off_steps, duration, env, tmp),
                               args.retries, args.busy_threshold)
@@ -1206,9 +1287,10 @@ def main(argv: list[str] | None = None) -> int:
                 status = (f'steps {rep.steps} (offline {len(off_steps)}), com {rep.com} (expected {off_com})'
                           if rep.ok else f'FAILED {rep.error.splitlines()[0][:100]}')
                 print(f'  replay R={rate:g}: {status} ({time.monotonic() - t:.0f} s)', flush=True)
-            best = print_replay_table(reps, len(off_steps), off_com)
+            best = print_replay_table(reps, floors, len(off_steps), off_com)
             results['replay'] = {'offline_steps': len(off_steps), 'expected_com': off_com, 'bag_duration_s': duration,
-                                 'runs': [r.__dict__ for r in reps], 'headroom_rate': best}
+                                 'runs': [r.__dict__ for r in reps], 'headroom_rate': best,
+                                 'floor': [f.__dict__ for f in floors.values()]}
     finally:
         if args.keep_logs:
             print(f'logs kept in {tmp}')
