@@ -4,9 +4,11 @@ order, paced by --rate, with /clock for use_sim_time."""
 
 from __future__ import annotations
 
+import json
 import signal
 import statistics
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -174,6 +176,95 @@ def test_rate5_paced_by_bag_time(find_executable, ros_env, bags, collector) -> N
     assert span >= 0.9 * want, f'played too fast: {span:.3f} s for {want:.3f} s of bag at rate 5'
     assert span <= want + 0.5, f'played too slow: {span:.3f} s for {want:.3f} s'
     assert statistics.median(errors) < 0.02, f'median pacing error {statistics.median(errors):.3f} s'
+
+
+# A subscriber in its own process (so the test can freeze it): KEEP_ALL, raw; on SIGINT it prints, per topic,
+# the header stamps it received, as one JSON line.
+_FROZEN_SUBSCRIBER = """
+import json, signal, sys, rclpy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from geometry_msgs.msg import WrenchStamped
+from sensor_msgs.msg import PointCloud2
+from ballistic_ros import bagio
+rclpy.init()
+node = rclpy.create_node('frozen_subscriber')
+qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+got = {}
+def sub(topic, cls, decode):
+    got[topic] = []
+    node.create_subscription(cls, topic, lambda raw: got[topic].append(decode(raw)[0]), qos, raw=True)
+sub(sys.argv[1], PointCloud2, bagio.decode_pointcloud_xyz)
+for t in sys.argv[2:]:
+    sub(t, WrenchStamped, bagio.decode_wrench_fz)
+print('ready', flush=True)
+try:
+    rclpy.spin(node)
+except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+    pass
+print(json.dumps(got), flush=True)
+"""
+
+
+def test_a_frozen_subscriber_loses_nothing(find_executable, ros_env, bags) -> None:
+    """Flow control at --rate > 0 too: a subscriber process stopped (SIGSTOP) for 1 s in the middle of a
+    replay acknowledges nothing meanwhile; every writer waits before it would overwrite an unacknowledged
+    message (history 50 here), so after SIGCONT the subscriber still gets every message, in order, and the
+    replay ends late instead of lossy. Without the waits messages sent during the freeze were lost (434 and
+    450 of the 500 on /insole/left/heel arrived in two checks)."""
+    bag, expected = bags['mcap']
+    sub = subprocess.Popen([sys.executable, '-c', _FROZEN_SUBSCRIBER, MARKERS, HEEL, TOE], env=ros_env,
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert sub.stdout is not None and sub.stdout.readline().strip() == 'ready', sub.stderr
+        player = subprocess.Popen([str(find_executable('bag_play')), str(bag), '--rate', '1', '--qos-depth', '50',
+                                   '--wait-subscribers', '1', '--wait-timeout', '20'], env=ros_env,
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(2.0)   # the player's start, then about half the 2 s bag
+        sub.send_signal(signal.SIGSTOP)
+        time.sleep(1.0)
+        sub.send_signal(signal.SIGCONT)
+        _out, err = player.communicate(timeout=60)
+        assert player.returncode == 0, err
+        assert 'did not acknowledge' not in err
+        time.sleep(0.5)
+        sub.send_signal(signal.SIGINT)
+        out, err = sub.communicate(timeout=20)
+    finally:
+        for proc in (sub, locals().get('player')):
+            if proc is not None and proc.poll() is None:
+                proc.send_signal(signal.SIGCONT)
+                proc.kill()
+                proc.wait()
+    got = json.loads(out.strip().splitlines()[-1])
+    for topic in TYPES:
+        assert got[topic] == [t for tp, t, _ in expected if tp == topic], \
+            f'{topic}: {len(got[topic])} of {sum(tp == topic for tp, _, _ in expected)} messages, or out of order'
+
+
+def test_fastdds_profile_keeps_the_users_settings(tmp_path: Path) -> None:
+    """The player's 2 ms writer heartbeat (short acknowledgement waits) joins a user's Fast DDS profile
+    without replacing it; a user profile that sets the default data_writer itself is left alone, saying so."""
+    import xml.etree.ElementTree as ET
+    from ballistic_ros.nodes import bag_play
+    from live_helpers import FAST_DISCOVERY_XML
+    ours, note = bag_play._fastdds_profile_text(None)
+    assert ours == bag_play._FASTDDS_PROFILE and note == ''
+    user = tmp_path / 'user.xml'
+    user.write_text(FAST_DISCOVERY_XML)   # participant settings only, as the live tests use
+    merged, note = bag_play._fastdds_profile_text(str(user))
+    assert note == '' and merged is not None
+    profiles = ET.fromstring(merged).find('{http://www.eprosima.com}profiles')
+    assert profiles is not None
+    names = [(child.tag.split('}')[1], child.get('profile_name')) for child in profiles]
+    assert names == [('data_writer', 'ballistic_bag_play_writer'), ('participant', 'ballistic_live_tests')]
+    period = profiles.find('.//{http://www.eprosima.com}heartbeatPeriod')
+    assert period is not None and [e.text for e in period] == ['0', '2000000']
+    own_writer = tmp_path / 'writer.xml'
+    own_writer.write_text(bag_play._FASTDDS_PROFILE.replace('2000000', '50000000'))
+    text, note = bag_play._fastdds_profile_text(str(own_writer))
+    assert text is None and 'heartbeat period' in note
+    text, note = bag_play._fastdds_profile_text(str(tmp_path / 'missing.xml'))
+    assert text is None and 'unreadable' in note
 
 
 def test_clock_and_use_sim_time(find_executable, ros_env, bags, collector) -> None:

@@ -16,29 +16,38 @@ Pacing: message i goes out at ``t0 + (log_time_i - log_time_first) / rate`` (wal
 bag written by this package is the capture stamp. ``--start-offset S`` skips the first S s of the bag.
 ``--loop`` replays until interrupted (the stamps then jump back at each pass, like a restarted source).
 
-QoS (all topics): reliable, volatile, keep-last depth 1000 (``--qos-depth``). ``ros2 bag play`` also
+QoS (all topics): reliable, volatile, keep-last depth 4000 (``--qos-depth``). ``ros2 bag play`` also
 publishes reliable by default (it adapts to the recorded offered QoS, which for our bags is reliable), so the
 nodes see the same. ``--qos-best-effort`` switches to best effort (``--qos-reliable`` is the default, kept
 for explicitness). A reliable publisher matches both reliable and best-effort subscriptions.
 
-``--rate 0``: as fast as possible, with flow control. What is guaranteed drop-free, and what is not:
+Flow control, at every rate (``--rate 0`` = as fast as it allows). What is guaranteed drop-free, and what
+is not:
 
-* The player and the transport lose nothing: the publisher is reliable and every ``--window`` messages
-  (default 500, half the history depth of 1000, never more than it) the player blocks on
-  ``Publisher.wait_for_all_acked`` until every matched subscription has acknowledged everything sent, so a
-  sample lost on the way (e.g. a full shared-memory or socket buffer) is still in the publisher's history
-  when the subscriber asks for it again. At the end of the bag (any rate) it waits for all
-  acknowledgements before exiting. (Fast DDS sends the heartbeat that makes subscribers acknowledge every
-  3 s by default; the player gives its own writers a 2 ms heartbeat through a Fast DDS XML profile, unless
-  ``FASTRTPS_DEFAULT_PROFILES_FILE`` is already set, so a window costs milliseconds, not seconds.)
+* The player and the transport lose nothing: the publishers are reliable, and after every ``--window``
+  messages (default: the history depth) the player blocks on ``Publisher.wait_for_all_acked`` of every
+  topic it wrote to meanwhile, until every matched subscription has acknowledged everything sent on it
+  (all topics wait together, so a wait never puts one topic behind another). So a writer never overwrites a
+  message that some subscriber has not acknowledged: a sample lost on the way (a full shared-memory or
+  socket buffer, a subscriber process starved of CPU or stopped) is still in the history when the
+  subscriber asks for it again. A subscriber that cannot keep up slows the replay down instead of losing
+  messages (a paced replay then runs late, and catches up when it can). At the end of the bag the player
+  waits for all acknowledgements before exiting. (Subscribers acknowledge in answer to the writer's
+  heartbeat, every 3 s by default in Fast DDS; the player gives its own writers a 2 ms heartbeat through a
+  Fast DDS XML profile, so a wait costs milliseconds, not seconds. A profile of the user's in
+  ``FASTRTPS_DEFAULT_PROFILES_FILE`` is kept: the player loads a copy with its writer profile added, or,
+  when that profile sets the default data_writer itself, loads it unchanged and logs that the waits follow
+  its heartbeat period.) Without the waits at --rate > 0, a replay of ``bags/demo`` at --rate 20 into a subscriber that
+  needed 40 us a message lost thousands of messages here (depth 1000), and a subscriber stopped for 1 s lost
+  what was sent meanwhile (tested).
 * A DDS acknowledgement means "stored in the subscriber's history", not "taken by its callback", and the
   subscriber's speed is not visible to the publisher. A subscription with KEEP_ALL history therefore
   receives every message (it buffers what its callback has not taken yet); a KEEP_LAST subscription loses
   the oldest unread message once its callback falls behind by more than its depth. A subscriber that must
-  see everything at ``--rate 0`` uses KEEP_ALL, or a depth at least the backlog it can build up.
+  see everything uses KEEP_ALL, or a depth at least the backlog it can build up.
 * Speed here: the player spends about 20-25 us of CPU per message, most of it in ``publish``; with one bare
   subscriber process ``--rate 0`` plays ``bags/demo`` (18,796 PointCloud2/WrenchStamped messages) in about
-  0.65 s, 14x real time, none lost (window 100: 1.4 s; each window waits about one 2 ms heartbeat).
+  0.5-0.7 s, 13-19x real time, none lost.
 
 ``--clock``: publishes ``rosgraph_msgs/msg/Clock`` on ``/clock`` (reliable, depth 10; matches the best-effort
 subscription of ``use_sim_time`` nodes) with the bag time: before a message whenever the bag time moved on
@@ -59,6 +68,7 @@ import argparse
 import contextlib
 import importlib
 import os
+import re
 import signal
 import sys
 import tempfile
@@ -88,6 +98,10 @@ ACK_SLICE_S = 0.1
 # rclpy's Context.ok() takes a lock (about 3 us); once per message it was a third of the player's own CPU at
 # --rate 20. SIGINT/SIGTERM also set the stop event, checked every message.
 CONTEXT_CHECK_EVERY = 256
+# Per-topic writer history: the flow-control window (acknowledgement waits every QOS_DEPTH messages of a
+# topic, about one 2 ms heartbeat each). 4000 rather than 1000: a quarter of the waits, 18.7-21.2x instead of
+# 16.0-19.2x real time for bags/demo into a bare subscriber at --rate 20 (three runs each); a few MB at most.
+QOS_DEPTH = 4000
 ACK_TIMEOUT_S = 10.0  # per wait for acknowledgements; a subscriber that never acks is given up on
 
 
@@ -130,9 +144,10 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
                      help='reliable publishers (default)')
     qos.add_argument('--qos-best-effort', dest='reliable', action='store_false',
                      help='best-effort publishers (no flow control at --rate 0)')
-    parser.add_argument('--qos-depth', type=int, default=1000, metavar='D', help='history depth (1000)')
-    parser.add_argument('--window', type=int, default=500, metavar='W',
-                        help='at --rate 0, wait for acknowledgements every W messages (500)')
+    parser.add_argument('--qos-depth', type=int, default=QOS_DEPTH, metavar='D',
+                        help=f'history depth ({QOS_DEPTH})')
+    parser.add_argument('--window', type=int, metavar='W',
+                        help='wait for acknowledgements every W messages (default: the depth)')
     args = parser.parse_args(list(argv))
     if args.rate < 0:
         parser.error('--rate must be >= 0')
@@ -142,9 +157,9 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
         parser.error('--wait-subscribers must be >= 0')
     if args.qos_depth < 1:
         parser.error('--qos-depth must be >= 1')
-    if args.window < 1:
+    if args.window is not None and args.window < 1:
         parser.error('--window must be >= 1')
-    args.window = min(args.window, args.qos_depth)
+    args.window = args.qos_depth if args.window is None else min(args.window, args.qos_depth)
     return args
 
 
@@ -294,7 +309,8 @@ class BagPlayer(Node):
     def _play_once(self) -> None:
         rate = self.args.rate
         window = self.args.window
-        pending: dict[str, Any] = {}
+        flow_control = self.args.reliable
+        since_wait: dict[str, Any] = {}   # the publishers written to since the last acknowledgement wait
         in_window = 0
         first_ns: int | None = None
         wall0 = 0.0
@@ -322,23 +338,21 @@ class BagPlayer(Node):
             pub = self.pubs[topic]
             pub.publish(raw)
             self.published += 1
-            if rate == 0 and self.args.reliable:
-                pending[topic] = pub
+            if flow_control:
+                # never more than `window` (<= depth) unacknowledged messages in any writer's history; all
+                # topics wait together, so a wait pauses the replay and never puts one topic behind another
+                since_wait[topic] = pub
                 in_window += 1
                 if in_window >= window:
-                    self._wait_acked(list(pending.values()))
-                    pending.clear()
+                    self._wait_acked(list(since_wait.values()))
+                    since_wait.clear()
                     in_window = 0
-        if pending:
-            self._wait_acked(list(pending.values()))
+        self._wait_acked(list(since_wait.values()))
 
 
-# Fast DDS: the writers' heartbeat period (the default 3 s would make every acknowledgement wait take up to
-# 3 s). Only the player's own process loads this profile.
-_FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
-<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <profiles>
-    <data_writer profile_name="ballistic_bag_play_writer" is_default_profile="true">
+# Fast DDS: the writers' heartbeat period. Subscribers acknowledge in answer to a heartbeat, so with the
+# default 3 s every acknowledgement wait would take up to 3 s. Only the player's own process loads it.
+_WRITER_PROFILE = """    <data_writer profile_name="ballistic_bag_play_writer" is_default_profile="true">
       <times>
         <heartbeatPeriod>
           <sec>0</sec>
@@ -346,25 +360,53 @@ _FASTDDS_PROFILE = """<?xml version="1.0" encoding="UTF-8" ?>
         </heartbeatPeriod>
       </times>
     </data_writer>
-  </profiles>
+"""
+_FASTDDS_PROFILE = f"""<?xml version="1.0" encoding="UTF-8" ?>
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+{_WRITER_PROFILE}  </profiles>
 </dds>
 """
 _PROFILE_VARS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+_PROFILES_OPEN = re.compile(r'<profiles\b[^>]*>')
+_DEFAULT_WRITER = re.compile(r'<data_writer\b[^>]*is_default_profile\s*=\s*["\']true["\']')
 
 
-def _install_fastdds_profile() -> str | None:
-    """Point Fast DDS at the fast-heartbeat profile (before rclpy.init); the temporary file's path or None."""
-    if any(os.environ.get(var) for var in _PROFILE_VARS):
-        return None
+def _fastdds_profile_text(user_path: str | None) -> tuple[str | None, str]:
+    """(the XML the player loads, or None to leave the environment as it is; a note for the log, or '').
+
+    No profile of the user's: ours. The user's without a default data_writer profile (e.g. discovery
+    settings only): a copy of it with ours added, so their participant settings hold and the waits stay
+    short. The user's with one, or one we cannot read: theirs, and a note that acknowledgement waits follow
+    its heartbeat period."""
+    if not user_path:
+        return _FASTDDS_PROFILE, ''
+    try:
+        text = Path(user_path).read_text()
+    except (OSError, UnicodeDecodeError) as err:
+        return None, f'Fast DDS profile {user_path} unreadable ({err}); acknowledgement waits follow its heartbeats'
+    opening = _PROFILES_OPEN.search(text)
+    if _DEFAULT_WRITER.search(text) or opening is None:
+        return None, (f'Fast DDS profile {user_path} kept as it is (it sets the default data_writer, or has no '
+                      '<profiles>): each acknowledgement wait lasts up to its writers\' heartbeat period')
+    return text[:opening.end()] + '\n' + _WRITER_PROFILE + text[opening.end():], ''
+
+
+def _install_fastdds_profile() -> tuple[str | None, str]:
+    """Point Fast DDS at the player's profile (before rclpy.init): (the temporary file or None, a note)."""
     rmw = os.environ.get('RMW_IMPLEMENTATION', '')
     if rmw and not rmw.startswith('rmw_fastrtps'):
-        return None
+        return None, ''
+    user = next((os.environ[var] for var in _PROFILE_VARS if os.environ.get(var)), None)
+    text, note = _fastdds_profile_text(user)
+    if text is None:
+        return None, note
     fd, path = tempfile.mkstemp(prefix='bag_play_fastdds_', suffix='.xml')
     with os.fdopen(fd, 'w') as out:
-        out.write(_FASTDDS_PROFILE)
+        out.write(text)
     for var in _PROFILE_VARS:
         os.environ[var] = path
-    return path
+    return path, note
 
 
 def _start_ns(bag: Path, offset_s: float) -> int | None:
@@ -401,15 +443,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         return 0
 
-    profile = _install_fastdds_profile()
+    saved = {var: os.environ.get(var) for var in _PROFILE_VARS}
+    profile, profile_note = _install_fastdds_profile()
     rclpy.init(args=raw_argv)
     player: BagPlayer | None = None
     code = 0
     try:
         player = BagPlayer(args, topics, start_ns or 0)
-        if profile is not None:  # loaded with the participant; our child processes (none) need not see it
-            for var in _PROFILE_VARS:
-                os.environ.pop(var, None)
+        if profile is not None:  # loaded with the participant: the environment as it was
+            for var, value in saved.items():
+                if value is None:
+                    os.environ.pop(var, None)
+                else:
+                    os.environ[var] = value
+        if profile_note:
+            player.get_logger().info(profile_note)
         if not player.pubs:
             print(f'bag_play: {args.bag}: no playable topic', file=sys.stderr)
             return 1
