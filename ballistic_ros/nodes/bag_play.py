@@ -31,7 +31,9 @@ is not:
   message that some subscriber has not acknowledged: a sample lost on the way (a full shared-memory or
   socket buffer, a subscriber process starved of CPU or stopped) is still in the history when the
   subscriber asks for it again. A subscriber that cannot keep up slows the replay down instead of losing
-  messages (a paced replay then runs late, and catches up when it can). At the end of the bag the player
+  messages (a paced replay then runs late, and catches up when it can). A subscriber that stops
+  acknowledging altogether (a process killed, until DDS notices it is gone) costs at most ACK_TIMEOUT_S
+  (10 s) per wait, with a warning naming the topic. At the end of the bag the player
   waits for all acknowledgements before exiting. (Subscribers acknowledge in answer to the writer's
   heartbeat, every 3 s by default in Fast DDS; the player gives its own writers a 2 ms heartbeat through a
   Fast DDS XML profile, so a wait costs milliseconds, not seconds. A profile of the user's in
