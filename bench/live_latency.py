@@ -173,7 +173,8 @@ def role_relay(args: argparse.Namespace) -> int:
 def role_sub(args: argparse.Namespace) -> int:
     """Measuring subscriber: receive time (wall ns at callback entry) and header stamp of every message.
 
-    ``--topics NAME:TYPE ...`` with TYPE pc2 | com | steps | warnings | pose | wrench. On SIGINT it writes ``--out`` (JSON):
+    ``--topics NAME:TYPE ...`` with TYPE pc2 | com | steps | warnings | pose | wrench. On SIGINT it writes
+    ``--out`` (JSON):
     per topic recv_ns and stamp_ns; com also the interpolated / NaN flags; steps the value dicts.
     """
     import rclpy
@@ -884,7 +885,8 @@ def floor_run(rate: float, bag: Path, env: dict[str, str], tmp: Path) -> Floor:
     kinds = {t: ('pc2' if t == MARKERS_TOPIC else 'wrench') for t in INPUT_TOPICS}
     flo.expected = sum(1 for _ in bagio.iter_raw(bag, topics=list(INPUT_TOPICS)))
     try:
-        sub = procs.role('bench_sub', 'sub', '--out', str(sub_out), '--topics', *[f'{t}:{k}' for t, k in kinds.items()])
+        specs = [f'{t}:{k}' for t, k in kinds.items()]
+        sub = procs.role('bench_sub', 'sub', '--out', str(sub_out), '--topics', *specs)
         wait_ready([lambda: [] if 'ready bench_sub' in sub.output() else ['bench_sub not ready']], [sub])
         tb0, b0, sub_c0 = time.monotonic(), busy_s(), cpu_s(sub.pid) or 0.0
         player = procs.start('bag_play', [str(locate('bag_play')), str(bag), '--rate', f'{rate:g}',

@@ -216,8 +216,9 @@ def test_a_frozen_subscriber_loses_nothing(find_executable, ros_env, bags) -> No
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert sub.stdout is not None and sub.stdout.readline().strip() == 'ready', sub.stderr
-        player = subprocess.Popen([str(find_executable('bag_play')), str(bag), '--rate', '1', '--qos-depth', '50',
-                                   '--wait-subscribers', '1', '--wait-timeout', '20'], env=ros_env,
+        player = subprocess.Popen([str(find_executable('bag_play')), str(bag), '--rate', '1',
+                                   '--qos-depth', '50', '--wait-subscribers', '1', '--wait-timeout', '20'],
+                                  env=ros_env,
                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         time.sleep(2.0)   # the player's start, then about half the 2 s bag
         sub.send_signal(signal.SIGSTOP)
@@ -237,8 +238,8 @@ def test_a_frozen_subscriber_loses_nothing(find_executable, ros_env, bags) -> No
                 proc.wait()
     got = json.loads(out.strip().splitlines()[-1])
     for topic in TYPES:
-        assert got[topic] == [t for tp, t, _ in expected if tp == topic], \
-            f'{topic}: {len(got[topic])} of {sum(tp == topic for tp, _, _ in expected)} messages, or out of order'
+        want = [t for tp, t, _ in expected if tp == topic]
+        assert got[topic] == want, f'{topic}: {len(got[topic])} of {len(want)} messages, or out of order'
 
 
 def test_fastdds_profile_keeps_the_users_settings(tmp_path: Path) -> None:

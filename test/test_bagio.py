@@ -218,11 +218,12 @@ def test_wrench_direct_path_equals_the_cdr_reader() -> None:
     for n in range(0, 18):
         frame_id = 'f' * n
         for little in (True, False):
-            header = types['std_msgs/msg/Header'](
-                stamp=types['builtin_interfaces/msg/Time'](sec=1_700_000_000, nanosec=123_456_789), frame_id=frame_id)
+            stamp = types['builtin_interfaces/msg/Time'](sec=1_700_000_000, nanosec=123_456_789)
+            header = types['std_msgs/msg/Header'](stamp=stamp, frame_id=frame_id)
             vec = types['geometry_msgs/msg/Vector3']
-            msg = types['geometry_msgs/msg/WrenchStamped'](header=header, wrench=types['geometry_msgs/msg/Wrench'](
-                force=vec(x=1.5, y=-2.25, z=612.125 + n), torque=vec(x=0.5, y=0.25, z=-0.125)))
+            wrench = types['geometry_msgs/msg/Wrench'](force=vec(x=1.5, y=-2.25, z=612.125 + n),
+                                                       torque=vec(x=0.5, y=0.25, z=-0.125))
+            msg = types['geometry_msgs/msg/WrenchStamped'](header=header, wrench=wrench)
             raw = bytes(store.serialize_cdr(msg, 'geometry_msgs/msg/WrenchStamped', little_endian=little))
             assert bagio.decode_wrench_fz(raw) == (T0, frame_id, 612.125 + n)
             seen_direct += little

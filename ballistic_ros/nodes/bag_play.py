@@ -33,15 +33,15 @@ is not:
   subscriber asks for it again. A subscriber that cannot keep up slows the replay down instead of losing
   messages (a paced replay then runs late, and catches up when it can). A subscriber that stops
   acknowledging altogether (a process killed, until DDS notices it is gone) costs at most ACK_TIMEOUT_S
-  (10 s) per wait, with a warning naming the topic. At the end of the bag the player
-  waits for all acknowledgements before exiting. (Subscribers acknowledge in answer to the writer's
-  heartbeat, every 3 s by default in Fast DDS; the player gives its own writers a 2 ms heartbeat through a
-  Fast DDS XML profile, so a wait costs milliseconds, not seconds. A profile of the user's in
+  (10 s) per wait, with a warning naming the topic. At the end of the bag the player waits for all
+  acknowledgements before exiting. (Subscribers acknowledge in answer to the writer's heartbeat, every 3 s
+  by default in Fast DDS; the player gives its own writers a 2 ms heartbeat through a Fast DDS XML
+  profile, so a wait costs milliseconds, not seconds. A profile of the user's in
   ``FASTRTPS_DEFAULT_PROFILES_FILE`` is kept: the player loads a copy with its writer profile added, or,
   when that profile sets the default data_writer itself, loads it unchanged and logs that the waits follow
-  its heartbeat period.) Without the waits at --rate > 0, a replay of ``bags/demo`` at --rate 20 into a subscriber that
-  needed 40 us a message lost thousands of messages here (depth 1000), and a subscriber stopped for 1 s lost
-  what was sent meanwhile (tested).
+  its heartbeat period.) Without the waits at --rate > 0, a replay of ``bags/demo`` at --rate 20 into a
+  subscriber that needed 40 us a message lost thousands of messages here (depth 1000), and a subscriber
+  stopped for 1 s lost what was sent meanwhile (tested).
 * A DDS acknowledgement means "stored in the subscriber's history", not "taken by its callback", and the
   subscriber's speed is not visible to the publisher. A subscription with KEEP_ALL history therefore
   receives every message (it buffers what its callback has not taken yet); a KEEP_LAST subscription loses
@@ -100,9 +100,10 @@ ACK_SLICE_S = 0.1
 # rclpy's Context.ok() takes a lock (about 3 us); once per message it was a third of the player's own CPU at
 # --rate 20. SIGINT/SIGTERM also set the stop event, checked every message.
 CONTEXT_CHECK_EVERY = 256
-# Per-topic writer history: the flow-control window (acknowledgement waits every QOS_DEPTH messages of a
-# topic, about one 2 ms heartbeat each). 4000 rather than 1000: a quarter of the waits, 18.7-21.2x instead of
-# 16.0-19.2x real time for bags/demo into a bare subscriber at --rate 20 (three runs each); a few MB at most.
+# Each writer's history, and the default flow-control window: acknowledgement waits every QOS_DEPTH
+# messages, about one 2 ms heartbeat each. 4000 rather than 1000: a quarter of the waits, for a few MB of
+# history at most (bags/demo at --rate 20 into one bare subscriber: 13.2-14.6x against 12.4-13.4x real
+# time, three runs each, on this machine while it ran about 1.6x slower than usual).
 QOS_DEPTH = 4000
 ACK_TIMEOUT_S = 10.0  # per wait for acknowledgements; a subscriber that never acks is given up on
 
@@ -145,7 +146,7 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
     qos.add_argument('--qos-reliable', dest='reliable', action='store_true', default=True,
                      help='reliable publishers (default)')
     qos.add_argument('--qos-best-effort', dest='reliable', action='store_false',
-                     help='best-effort publishers (no flow control at --rate 0)')
+                     help='best-effort publishers (no flow control)')
     parser.add_argument('--qos-depth', type=int, default=QOS_DEPTH, metavar='D',
                         help=f'history depth ({QOS_DEPTH})')
     parser.add_argument('--window', type=int, metavar='W',
@@ -386,11 +387,12 @@ def _fastdds_profile_text(user_path: str | None) -> tuple[str | None, str]:
     try:
         text = Path(user_path).read_text()
     except (OSError, UnicodeDecodeError) as err:
-        return None, f'Fast DDS profile {user_path} unreadable ({err}); acknowledgement waits follow its heartbeats'
+        return None, (f'Fast DDS profile {user_path} unreadable ({err}); acknowledgement waits follow its '
+                      'heartbeats')
     opening = _PROFILES_OPEN.search(text)
     if _DEFAULT_WRITER.search(text) or opening is None:
-        return None, (f'Fast DDS profile {user_path} kept as it is (it sets the default data_writer, or has no '
-                      '<profiles>): each acknowledgement wait lasts up to its writers\' heartbeat period')
+        return None, (f'Fast DDS profile {user_path} kept as it is (it sets the default data_writer, or has '
+                      'no <profiles>): each acknowledgement wait lasts up to its writers\' heartbeat period')
     return text[:opening.end()] + '\n' + _WRITER_PROFILE + text[opening.end():], ''
 
 
