@@ -174,8 +174,8 @@ def role_sub(args: argparse.Namespace) -> int:
     """Measuring subscriber: receive time (wall ns at callback entry) and header stamp of every message.
 
     ``--topics NAME:TYPE ...`` with TYPE pc2 | com | steps | warnings | pose | wrench. On SIGINT it writes
-    ``--out`` (JSON):
-    per topic recv_ns and stamp_ns; com also the interpolated / NaN flags; steps the value dicts.
+    ``--out`` (JSON): per topic recv_ns and stamp_ns; com also the interpolated / NaN flags; steps the value
+    dicts.
     """
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -873,7 +873,7 @@ class Floor:
 
 def floor_run(rate: float, bag: Path, env: dict[str, str], tmp: Path) -> Floor:
     """The named baseline of the replay: ``bag_play --rate R`` into one rclpy process that subscribes the
-    five input topics (raw, KEEP_ALL-deep, EventsExecutor) and only records each message's stamp and
+    five input topics (raw, a 100 000-deep history, EventsExecutor) and only records each message's stamp and
     receipt time (bench_sub). The pace the transport alone allows on this machine; the pipeline's four
     nodes receive the same messages and then work on them."""
     from ballistic_ros import bagio
