@@ -871,7 +871,30 @@ class Floor:
     attempts: int = 1
 
 
-def floor_run(rate: float, bag: Path, env: dict[str, str], tmp: Path) -> Floor:
+def play_bag(procs: Procs, bag: Path, rate: float, duration: float) -> tuple[float, float]:
+    """``bag_play --rate R`` of the input topics to its end: (its CPU s, read while it still exists; its
+    wall s from the 'playing' line to exit). RuntimeError if it does not start, finish or exit 0."""
+    player = procs.start('bag_play', [str(locate('bag_play')), str(bag), '--rate', f'{rate:g}',
+                                      '--wait-subscribers', '1', '--topics', *INPUT_TOPICS], watch=True)
+    if player.wait_line(lambda ln: 'playing' in ln, 30.0) is None:
+        raise RuntimeError(f'bag_play did not start:\n{player.output()[-2000:]}')
+    t0 = time.monotonic()
+    budget = 60.0 + (duration / rate if rate > 0 else 0.0)
+    cpu = 0.0
+    end = time.monotonic() + budget
+    while player.alive() and time.monotonic() < end:
+        cpu = cpu_s(player.pid) or cpu
+        time.sleep(0.02)
+    try:
+        rc = player.popen.wait(1.0)
+    except subprocess.TimeoutExpired:
+        raise RuntimeError(f'bag_play did not finish within {budget:.0f} s') from None
+    if rc != 0:
+        raise RuntimeError(f'bag_play exited {rc}:\n{player.output()[-2000:]}')
+    return cpu, time.monotonic() - t0
+
+
+def floor_run(rate: float, bag: Path, duration: float, env: dict[str, str], tmp: Path) -> Floor:
     """The named baseline of the replay: ``bag_play --rate R`` into one rclpy process that subscribes the
     five input topics (raw, a 100 000-deep history, EventsExecutor) and only records each message's stamp and
     receipt time (bench_sub). The pace the transport alone allows on this machine; the pipeline's four
@@ -889,16 +912,7 @@ def floor_run(rate: float, bag: Path, env: dict[str, str], tmp: Path) -> Floor:
         sub = procs.role('bench_sub', 'sub', '--out', str(sub_out), '--topics', *specs)
         wait_ready([lambda: [] if 'ready bench_sub' in sub.output() else ['bench_sub not ready']], [sub])
         tb0, b0, sub_c0 = time.monotonic(), busy_s(), cpu_s(sub.pid) or 0.0
-        player = procs.start('bag_play', [str(locate('bag_play')), str(bag), '--rate', f'{rate:g}',
-                                          '--wait-subscribers', '1', '--topics', *INPUT_TOPICS], watch=True)
-        play_c = 0.0
-        end = time.monotonic() + 60.0
-        while player.alive() and time.monotonic() < end:
-            play_c = cpu_s(player.pid) or play_c
-            time.sleep(0.02)
-        rc = player.popen.wait(1.0)
-        if rc != 0:
-            raise RuntimeError(f'bag_play exited {rc}:\n{player.output()[-2000:]}')
+        play_c, _wall = play_bag(procs, bag, rate, duration)
         wait_quiet(lambda: sum(sub_count(sub, t) for t in INPUT_TOPICS), quiet=1.0, timeout=20.0)
         flo.cpu_s = {'bench_sub': (cpu_s(sub.pid) or 0.0) - sub_c0, 'bag_play': play_c}
         flo.foreign_pct = foreign_pct(b0, busy_s(), sum(flo.cpu_s.values()), time.monotonic() - tb0)
@@ -952,28 +966,10 @@ def replay_run(rate: float, bag: Path, params: Path, offline_steps: list[dict[st
         wait_ready(checks, [sub, *nodes.values()])
         tb0, b0, c0 = time.monotonic(), busy_s(), {n: cpu_s(p.pid) for n, p in nodes.items()}
         sub_c0 = cpu_s(sub.pid) or 0.0
-        player = procs.start('bag_play', [str(locate('bag_play')), str(bag), '--rate', f'{rate:g}',
-                                          '--wait-subscribers', '1', '--topics', *INPUT_TOPICS], watch=True)
-        c0['bag_play'] = 0.0
-        if player.wait_line(lambda ln: 'playing' in ln, 30.0) is None:
-            raise RuntimeError(f'bag_play did not start:\n{player.output()[-2000:]}')
-        t0 = time.monotonic()
-        budget = 60.0 + duration / rate
-        player_cpu = [0.0]
-        end = time.monotonic() + budget
-        while player.alive() and time.monotonic() < end:  # its CPU time, read while it still exists
-            player_cpu[0] = cpu_s(player.pid) or player_cpu[0]
-            time.sleep(0.02)
-        try:
-            rc = player.popen.wait(1.0)
-        except subprocess.TimeoutExpired:
-            raise RuntimeError(f'bag_play did not finish within {budget:.0f} s') from None
-        rep.player_wall_s = time.monotonic() - t0
-        if rc != 0:
-            raise RuntimeError(f'bag_play exited {rc}:\n{player.output()[-2000:]}')
+        play_c, rep.player_wall_s = play_bag(procs, bag, rate, duration)
         wait_quiet(lambda: (sub_count(sub, STEPS_TOPIC), sub_count(sub, COM_TOPIC)), quiet=1.0, timeout=20.0)
         c1 = {n: cpu_s(p.pid) for n, p in nodes.items()}
-        b1, sub_c1, play_c = busy_s(), cpu_s(sub.pid) or 0.0, player_cpu[0]
+        b1, sub_c1 = busy_s(), cpu_s(sub.pid) or 0.0
         for n in nodes:
             if c0[n] is not None and c1[n] is not None:
                 rep.cpu_s[n] = c1[n] - c0[n]
@@ -1277,7 +1273,8 @@ def main(argv: list[str] | None = None) -> int:
             reps, floors = [], {}
             for rate in [1.0, *args.replay_rates]:
                 t = time.monotonic()
-                flo = best_of(lambda: floor_run(rate, bag, env, tmp), args.retries, args.busy_threshold)
+                flo = best_of(lambda: floor_run(rate, bag, duration, env, tmp), args.retries,
+                              args.busy_threshold)
                 floors[rate] = flo
                 status = (f'{flo.received} of {flo.expected} messages, {flo.effective_rate:.1f}x' if flo.ok
                           else f'FAILED {flo.error.splitlines()[0][:100]}')
