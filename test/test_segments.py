@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ballistic_ros.core.anthropometry import hat_com_fraction_de_leva
 from ballistic_ros.core.config import load_config
 from ballistic_ros.core.records import JOINT_NAMES, NS_PER_S, SEGMENT_NAMES
 from ballistic_ros.core.segments import SegmentModel, axis_to_quaternion, clean_markers
@@ -21,12 +22,13 @@ POSTURE = {
 }
 
 # de Leva (1996) Table 4, male: mass in % of body mass, COM in % of the segment from its
-# proximal end. HAT = head + trunk + 2 x (upper arm + forearm + hand), COM at 0.60 of
+# proximal end. HAT = head + trunk + 2 x (upper arm + forearm + hand), COM at 0.641 of
 # mid-hip -> mid-shoulder (the package's documented HAT fraction).
 MASS_PCT = {"head": 6.94, "trunk": 43.46, "upper_arm": 2.71, "forearm": 1.62, "hand": 0.61,
             "thigh": 14.16, "shank": 4.33, "foot": 1.37}
 COM_PCT = {"thigh": 40.95, "shank": 44.59, "foot": 44.15}
-HAT_FRACTION = 0.60
+# The HAT fraction (0.641 for men) is checked against its hand derivation in test_anthropometry.py.
+HAT_FRACTION = hat_com_fraction_de_leva("male")
 
 
 def _cfg(**kw: object):

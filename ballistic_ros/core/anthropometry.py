@@ -1,9 +1,14 @@
 """Segment mass fractions and COM locations of the 7-segment sagittal model.
 
-Presets:
+Presets (``anthropometry.table``):
 - ``de_leva_1996``: de Leva P. (1996) Adjustments to Zatsiorsky-Seluyanov's segment
-  inertia parameters. J Biomech 29(9):1223-1230, Table 4 (male and female columns).
-  Mass in % of body mass; COM in % of segment length from the proximal endpoint.
+  inertia parameters. J Biomech 29(9):1223-1230, Table 4, male and female columns
+  (``anthropometry.sex``). Mass in % of body mass; COM in % of the segment length from
+  the first-named (origin) endpoint. The HAT (head + trunk + both arms) is derived from
+  one consistent set of Table 4 rows (:func:`hat_com_fraction_de_leva`).
+- ``vicon_pig_fit``: de Leva's masses and limb COMs with the HAT COM at 0.60 of
+  mid-hip -> mid-shoulder, an empirical value that matched Vicon Plug-in Gait's
+  ``CentreOfMass`` best on the btkdata_pig trials. Not a table value.
 - ``study_table1``: the study's Table 1 (Zatsiorsky & Seluyanov 1983 regression for a
   1.75 m, 62 kg subject; ../shared/spec/paper.md): masses divided by 62 kg, COM
   distance divided by segment length (measured from the proximal end, as tabulated).
@@ -12,26 +17,50 @@ Segment lengths are not taken from the tables: they come from the markers.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Mapping
+from typing import Mapping, NamedTuple
 
 from .errors import ConfigError
 from .records import SEGMENT_NAMES
 
-# de Leva (1996) Table 4. (mass %, COM % from proximal endpoint, length mm).
-# Head = VERT-CERV, trunk = CERV-MIDH, upper arm SJC-EJC, forearm EJC-WJC,
-# hand WJC-MET3, thigh HJC-KJC, shank KJC-LMAL, foot HEEL-TTIP.
-_DE_LEVA = {
+
+class Row(NamedTuple):
+    """One row of de Leva (1996) Table 4 for one sex."""
+    origin: str        # endpoint the COM is measured from (de Leva's abbreviations)
+    end: str
+    length_mm: float   # mean endpoint distance of de Leva's sample
+    mass_pct: float    # % of body mass
+    com_pct: float     # COM, % of the length from ``origin``
+
+
+# de Leva (1996) Table 4, rows as printed (endpoint abbreviations as in the paper: VERT
+# vertex, CERV cervicale (C7), MIDS mid-shoulder (midpoint of the shoulder joint
+# centres), MIDH mid-hip (midpoint of the hip joint centres), SJC/EJC/WJC shoulder /
+# elbow / wrist joint centres, MET3 3rd metacarpale, HJC/KJC hip / knee joint centres,
+# LMAL lateral malleolus, HEEL, TTIP toe tip). Two trunk rows are kept on purpose: the
+# HAT segment of the marker sets runs MIDH -> MIDS, and the head row's endpoint CERV is
+# placed with the CERV-MIDH row's length (both rows share MIDH).
+_DE_LEVA: dict[str, dict[str, Row]] = {
     "male": {
-        "head": (6.94, 59.76, 242.9), "trunk": (43.46, 44.86, 603.3),
-        "upper_arm": (2.71, 57.72, 281.7), "forearm": (1.62, 45.74, 268.9),
-        "hand": (0.61, 79.00, 86.2), "thigh": (14.16, 40.95, 422.2),
-        "shank": (4.33, 44.59, 434.0), "foot": (1.37, 44.15, 258.1),
+        "head": Row("VERT", "CERV", 242.9, 6.94, 50.02),
+        "trunk_cerv": Row("CERV", "MIDH", 603.3, 43.46, 51.38),
+        "trunk": Row("MIDS", "MIDH", 515.5, 43.46, 43.10),
+        "upper_arm": Row("SJC", "EJC", 281.7, 2.71, 57.72),
+        "forearm": Row("EJC", "WJC", 268.9, 1.62, 45.74),
+        "hand": Row("WJC", "MET3", 86.2, 0.61, 79.00),
+        "thigh": Row("HJC", "KJC", 422.2, 14.16, 40.95),
+        "shank": Row("KJC", "LMAL", 434.0, 4.33, 44.59),
+        "foot": Row("HEEL", "TTIP", 258.1, 1.37, 44.15),
     },
     "female": {
-        "head": (6.68, 58.94, 243.7), "trunk": (42.57, 41.51, 614.8),
-        "upper_arm": (2.55, 57.54, 275.1), "forearm": (1.38, 45.59, 264.3),
-        "hand": (0.56, 74.74, 78.0), "thigh": (14.78, 36.12, 368.5),
-        "shank": (4.81, 44.16, 432.3), "foot": (1.29, 40.14, 228.3),
+        "head": Row("VERT", "CERV", 243.7, 6.68, 48.41),
+        "trunk_cerv": Row("CERV", "MIDH", 614.8, 42.57, 49.64),
+        "trunk": Row("MIDS", "MIDH", 497.9, 42.57, 37.82),
+        "upper_arm": Row("SJC", "EJC", 275.1, 2.55, 57.54),
+        "forearm": Row("EJC", "WJC", 264.3, 1.38, 45.59),
+        "hand": Row("WJC", "MET3", 78.0, 0.56, 74.74),
+        "thigh": Row("HJC", "KJC", 368.5, 14.78, 36.12),
+        "shank": Row("KJC", "LMAL", 432.3, 4.81, 44.16),
+        "foot": Row("HEEL", "TTIP", 228.3, 1.29, 40.14),
     },
 }
 
@@ -42,32 +71,49 @@ _STUDY_TABLE1 = {
 }
 _STUDY_BODY_MASS_KG = 62.0
 
-#: HAT COM fraction along mid-hip -> mid-shoulder used with de Leva. The derivation
-#: (hat_com_fraction_de_leva) gives 0.614 with the shoulders at cervicale height; the
-#: acromion line sits a little lower, and on the Vicon Plug-in Gait trials 0.60 matched
-#: Vicon's CentreOfMass best (issue 2), so 0.60 is the default.
-DE_LEVA_HAT_COM_FRACTION = 0.60
+#: HAT COM fraction along mid-hip -> mid-shoulder of ``vicon_pig_fit``: the value that
+#: matched Vicon Plug-in Gait's CentreOfMass best on the btkdata_pig trials (empirical).
+VICON_PIG_FIT_HAT_COM_FRACTION = 0.60
+
+_HAT_REFERENCES = ("mid_shoulder", "cervicale")
+
+#: ``anthropometry.table`` presets.
+TABLES = ("de_leva_1996", "vicon_pig_fit", "study_table1")
 
 
-def hat_com_fraction_de_leva(sex: str = "male") -> float:
-    """COM of head+trunk+both (hanging) arms as a fraction of mid-hip -> cervicale.
+def de_leva_rows(sex: str = "male") -> Mapping[str, Row]:
+    """The Table 4 rows used, for one sex (ConfigError for an unknown sex)."""
+    if sex not in _DE_LEVA:
+        raise ConfigError(f"anthropometry.sex: expected 'male' or 'female', got {sex!r}")
+    return _DE_LEVA[sex]
 
-    Each part's COM height above mid-hip from de Leva's lengths and COM locations, with
-    the shoulder joints at cervicale height and the arms hanging straight down."""
-    t = _DE_LEVA[sex]
-    trunk_len = t["trunk"][2]
-    parts = []
-    mass, com, length = t["trunk"]
-    parts.append((mass, trunk_len * (1 - com / 100)))          # trunk COM, from CERV down
-    mass, com, length = t["head"]
-    parts.append((mass, trunk_len + length * (1 - com / 100)))  # head COM, above CERV
+
+def hat_com_fraction_de_leva(sex: str = "male", reference: str = "mid_shoulder") -> float:
+    """COM of head + trunk + both hanging arms as a fraction of mid-hip -> ``reference``.
+
+    Upright posture, arms hanging straight down from the shoulder joint centres, heights
+    above MIDH from de Leva's Table 4 rows: trunk COM from the MIDS-MIDH row, the head
+    above CERV, CERV at the CERV-MIDH length above MIDH, SJC at MIDS. ``reference``
+    ``mid_shoulder`` (the marker sets' HAT end, MIDS) or ``cervicale`` (CERV, with the
+    shoulder joints placed at CERV height as in a model without shoulders)."""
+    if reference not in _HAT_REFERENCES:
+        raise ConfigError(f"hat reference: expected one of {', '.join(_HAT_REFERENCES)}, got {reference!r}")
+    t = de_leva_rows(sex)
+    mids = t["trunk"].length_mm
+    cerv = t["trunk_cerv"].length_mm
+    shoulder = mids if reference == "mid_shoulder" else cerv
+    head = t["head"]
+    parts = [
+        (t["trunk"].mass_pct, mids * (1 - t["trunk"].com_pct / 100)),       # trunk COM above MIDH
+        (head.mass_pct, cerv + head.length_mm * (1 - head.com_pct / 100)),  # head COM above CERV
+    ]
     down = 0.0
     for seg in ("upper_arm", "forearm", "hand"):
-        mass, com, length = t[seg]
-        parts.append((2 * mass, trunk_len - (down + length * com / 100)))
-        down += length
+        row = t[seg]
+        parts.append((2 * row.mass_pct, shoulder - (down + row.length_mm * row.com_pct / 100)))
+        down += row.length_mm
     total = sum(m for m, _ in parts)
-    return sum(m * h for m, h in parts) / total / trunk_len
+    return sum(m * h for m, h in parts) / total / shoulder
 
 
 @dataclass(frozen=True)
@@ -91,18 +137,38 @@ def _per_side(values: Mapping[str, float]) -> dict[str, float]:
     return out
 
 
-def de_leva_1996(sex: str = "male") -> SegmentTable:
-    """de Leva (1996) adjusted Zatsiorsky-Seluyanov parameters, HAT = head+trunk+arms."""
-    if sex not in _DE_LEVA:
-        raise ConfigError(f"anthropometry.sex: expected 'male' or 'female', got {sex!r}")
-    t = _DE_LEVA[sex]
-    hat_mass = t["head"][0] + t["trunk"][0] + 2 * (t["upper_arm"][0] + t["forearm"][0] + t["hand"][0])
+def _de_leva_limbs(sex: str) -> tuple[dict[str, float], dict[str, float]]:
+    """HAT mass and the limb rows' masses and COMs as fractions (HAT COM left to the caller)."""
+    t = de_leva_rows(sex)
+    hat_mass = t["head"].mass_pct + t["trunk"].mass_pct + 2 * sum(
+        t[s].mass_pct for s in ("upper_arm", "forearm", "hand"))
     mass = {"hat": hat_mass / 100}
-    com = {"hat": DE_LEVA_HAT_COM_FRACTION}
+    com: dict[str, float] = {}
     for seg in ("thigh", "shank", "foot"):
-        mass[seg] = t[seg][0] / 100
-        com[seg] = t[seg][1] / 100
-    return SegmentTable(f"de_leva_1996_{sex}", f"de Leva (1996) J Biomech 29:1223, Table 4 ({sex})",
+        mass[seg] = t[seg].mass_pct / 100
+        com[seg] = t[seg].com_pct / 100
+    return mass, com
+
+
+def de_leva_1996(sex: str = "male") -> SegmentTable:
+    """de Leva (1996) adjusted Zatsiorsky-Seluyanov parameters; HAT = head+trunk+arms, its COM
+    derived from the Table 4 rows along mid-hip -> mid-shoulder (0.641 male, 0.691 female)."""
+    mass, com = _de_leva_limbs(sex)
+    com["hat"] = hat_com_fraction_de_leva(sex, "mid_shoulder")
+    return SegmentTable(f"de_leva_1996_{sex}",
+                        f"de Leva (1996) J Biomech 29:1223, Table 4 ({sex}; HAT from rows VERT-CERV, "
+                        "MIDS-MIDH, CERV-MIDH, SJC-EJC, EJC-WJC, WJC-MET3)",
+                        _per_side(mass), _per_side(com))
+
+
+def vicon_pig_fit(sex: str = "male") -> SegmentTable:
+    """de Leva's masses and limb COMs, HAT COM at the empirical 0.60 of mid-hip -> mid-shoulder
+    that matched Vicon Plug-in Gait's CentreOfMass on the btkdata_pig trials (not a table value)."""
+    mass, com = _de_leva_limbs(sex)
+    com["hat"] = VICON_PIG_FIT_HAT_COM_FRACTION
+    return SegmentTable(f"vicon_pig_fit_{sex}",
+                        f"de Leva (1996) Table 4 ({sex}) with an empirical HAT COM of "
+                        f"{VICON_PIG_FIT_HAT_COM_FRACTION:g} (fitted to Vicon Plug-in Gait CentreOfMass)",
                         _per_side(mass), _per_side(com))
 
 
@@ -120,10 +186,12 @@ def make_table(name: str, sex: str = "male",
     """A preset by name, with optional per-segment overrides; fractions are validated."""
     if name == "de_leva_1996":
         table = de_leva_1996(sex)
+    elif name == "vicon_pig_fit":
+        table = vicon_pig_fit(sex)
     elif name == "study_table1":
         table = study_table1()
     else:
-        raise ConfigError(f"anthropometry.table: expected 'de_leva_1996' or 'study_table1', got {name!r}")
+        raise ConfigError(f"anthropometry.table: expected one of {', '.join(TABLES)}, got {name!r}")
     mass = dict(table.mass_fraction)
     com = dict(table.com_fraction)
     for label, over, target in (("mass_fraction", mass_overrides, mass), ("com_fraction", com_overrides, com)):
