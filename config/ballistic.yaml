@@ -8,7 +8,7 @@
     height_m: 0.0            # m, required (> 0)
     marker_set: sagittal14   # config/markers/<name>.yaml, or a path to a marker-set file
     anthropometry:
-      table: de_leva_1996    # de_leva_1996 (de Leva 1996, Table 4) | study_table1 (paper Table 1)
+      table: de_leva_1996    # de_leva_1996 (de Leva 1996, Table 4) | vicon_pig_fit (HAT 0.60, empirical) | study_table1 (paper Table 1)
       sex: male              # de Leva column: male | female
     filter:
       cutoff_hz: 10.0        # low-pass cut-off, as in the study (FIR, 10 Hz)
@@ -25,7 +25,9 @@
       silence_s: 0.5         # a load sensor silent this long (data time) is reported
       baseline_s: 0.2        # unloaded-sensor offset: median over the last 0.2 s of swing
       kinematic_max_disagreement_s: 0.03
-    progression_axis: ""     # '' = detected per step from the COM velocity; or +x -x +y -y
+    progression_axis: ""     # '' = detected per step (any heading); or +x -x +y -y, or a heading in degrees from +x towards +y
+    treadmill_belt_speed_mps: 0.0  # m/s; 0 = overground. On a treadmill: the belt speed (com_xdot is relative to the belt)
+    omega_mode: step         # step: omega per step | subject: running mean over the subject's steps (the study's one omega)
     gravity: 9.80665         # m/s^2, standard gravity
     max_double_support_s: 1.0  # longest double support accepted before a toe-off (s)
     topics:

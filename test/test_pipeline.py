@@ -35,7 +35,8 @@ def test_every_step_found_with_the_right_verdict(seed: int, direction: str, rate
     assert len(result.steps) == len(gait.steps)
     for step, truth in _match(result.steps, gait):
         assert step.side == truth.side and step.stance == truth.stance
-        assert step.progression == direction
+        heading = {'+x': 0.0, '-x': 180.0, '+y': 90.0, '-y': 270.0}[direction]
+        assert abs((step.heading_deg - heading + 180.0) % 360.0 - 180.0) < 1.0  # a straight walk
         assert abs(step.energy - truth.energy) <= ENERGY_TOL
         assert abs(step.com_x - truth.com_x) <= 0.003
         assert abs(step.omega - truth.omega) <= 0.01

@@ -17,15 +17,20 @@ def _cfg(**kw: object):
     return load_config(overrides={"body_mass_kg": 70.0, "height_m": 1.75, **kw})
 
 
-def _samples(t: np.ndarray, x: np.ndarray, xdot: np.ndarray, stance: str, axis: np.ndarray) -> list[ComSample]:
-    """ComSamples whose COM relative to the stance ankle is (x along axis, 0, HEIGHT)."""
+def _samples(t: np.ndarray, x: np.ndarray, xdot: np.ndarray, stance: str, axis: np.ndarray,
+             ankle_speed: float = 0.0, ground_speed: float = 0.0) -> list[ComSample]:
+    """ComSamples whose COM relative to the stance ankle is (x along axis, 0, HEIGHT), the COM moving at
+    xdot along axis relative to the ground; the ground moves at ``ground_speed`` along the axis in the lab
+    (a treadmill belt when negative) and the stance ankle at ``ankle_speed`` (a foot still rolling onto the
+    ground moves faster than the ground)."""
     out = []
     for ti, xi, vi in zip(t, x, xdot):
         rel = np.array([xi * axis[0], xi * axis[1], HEIGHT])
-        vel = np.array([vi * axis[0], vi * axis[1], 0.0])
+        lab_vel = np.array([(vi + ground_speed) * axis[0], (vi + ground_speed) * axis[1], 0.0])
+        vel = lab_vel - ankle_speed * np.array([axis[0], axis[1], 0.0])  # d/dt (COM - ankle)
         far = np.full(3, 5.0)  # the other ankle: irrelevant
         rl, vl, rr, vr = (rel, vel, far, vel) if stance == "left" else (far, vel, rel, vel)
-        out.append(ComSample(int(round(ti * NS_PER_S)), rel + 1.0, vel, rl, vl, rr, vr))
+        out.append(ComSample(int(round(ti * NS_PER_S)), rel + 1.0, lab_vel, rl, vl, rr, vr))
     return out
 
 
@@ -43,22 +48,23 @@ def _run(checker: StepChecker, samples: list[ComSample], events: list[GaitEvent]
 
 
 @pytest.mark.parametrize("energy", [-0.05, 0.0, 0.15])
-@pytest.mark.parametrize("axis_name, axis", [("+x", (1, 0)), ("-x", (-1, 0)), ("+y", (0, 1)), ("-y", (0, -1))])
-def test_step_values_match_the_closed_form(energy: float, axis_name: str, axis: tuple[int, int]) -> None:
+@pytest.mark.parametrize("heading", [0.0, 180.0, 90.0, 270.0, 20.0, 45.0, 135.0, 200.0])
+def test_step_values_match_the_closed_form(energy: float, heading: float) -> None:
     omega0 = float(pendulum.natural_frequency(HEIGHT))
     x_to = -0.12
     xdot_to = float(pendulum.velocity_from_energy(x_to, energy, omega0))
     t_to = 2.0 + 0.37 / FS  # between frames: interpolation is exercised
     t = np.arange(1.0, 3.0, 1 / FS)
     x, xdot = pendulum.lipm_state(x_to, xdot_to, omega0, t - t_to)  # LIPM through the toe-off state
-    ax = np.array(axis, dtype=float)
+    ax = np.array([np.cos(np.radians(heading)), np.sin(np.radians(heading))])
     samples = _samples(t, x, xdot, "right", ax)
     events = [GaitEvent(int(1.8 * NS_PER_S), "right", "heel_contact"),
               GaitEvent(int(round(t_to * NS_PER_S)), "left", "toe_off")]
     steps, issues = _run(StepChecker(_cfg()), samples, events)
     assert len(steps) == 1, issues
     s = steps[0]
-    assert (s.side, s.stance, s.progression, s.step) == ("left", "right", axis_name, 1)
+    assert (s.side, s.stance, s.step) == ("left", "right", 1)
+    assert s.heading_deg == pytest.approx(heading, abs=1e-6)
     # linear interpolation between 10 ms frames of a smooth LIPM: sub-mm, sub-mm/s
     assert s.com_x == pytest.approx(x_to, abs=2e-4)
     assert s.com_xdot == pytest.approx(xdot_to, abs=2e-3)
@@ -120,4 +126,94 @@ def test_fixed_progression_axis_is_used() -> None:
     samples = _samples(t, np.full_like(t, -0.1), np.full_like(t, 0.5), "right", np.array([1.0, 0.0]))
     events = [GaitEvent(int(1.8 * NS_PER_S), "right", "heel_contact"), GaitEvent(2 * NS_PER_S, "left", "toe_off")]
     steps, _ = _run(StepChecker(_cfg(progression_axis="-x")), samples, events)
-    assert steps[0].progression == "-x" and steps[0].com_x == pytest.approx(0.1)
+    assert steps[0].heading_deg == 180.0 and steps[0].com_x == pytest.approx(0.1)
+
+
+def _one_step(cfg, ankle_speed: float = 0.0, heading: float = 0.0, x_to: float = -0.12,
+              xdot_to: float = 0.45, ground_speed: float = 0.0):
+    """One toe-off at 2.0037 s after a double support from 1.8 s; a LIPM through (x_to, xdot_to)."""
+    omega0 = float(pendulum.natural_frequency(HEIGHT))
+    t_to = 2.0 + 0.37 / FS
+    t = np.arange(1.0, 3.0, 1 / FS)
+    x, xdot = pendulum.lipm_state(x_to, xdot_to, omega0, t - t_to)
+    ax = np.array([np.cos(np.radians(heading)), np.sin(np.radians(heading))])
+    samples = _samples(t, x, xdot, "right", ax, ankle_speed, ground_speed)
+    events = [GaitEvent(int(1.8 * NS_PER_S), "right", "heel_contact"),
+              GaitEvent(int(round(t_to * NS_PER_S)), "left", "toe_off")]
+    steps, issues = _run(StepChecker(cfg), samples, events)
+    assert len(steps) == 1, issues
+    return steps[0]
+
+
+@pytest.mark.parametrize("ankle_speed", [0.05, 0.13])
+def test_com_velocity_is_relative_to_the_ground_not_to_a_rolling_ankle(ankle_speed: float) -> None:
+    """The study's xdot: the COM velocity with the stance ankle as the pivot at rest. A stance ankle still
+    rolling forward at the toe-off (0.05-0.13 m/s on the Vicon trials) must not lower it."""
+    still = _one_step(_cfg())
+    rolling = _one_step(_cfg(), ankle_speed=ankle_speed)
+    assert rolling.com_xdot == pytest.approx(0.45, abs=2e-3)
+    assert rolling.com_xdot == pytest.approx(still.com_xdot, abs=1e-12)
+    assert rolling.energy == pytest.approx(still.energy, abs=1e-12)
+
+
+@pytest.mark.parametrize("belt", [1.0, 1.3])
+def test_treadmill_belt_speed_gives_the_overground_state(belt: float) -> None:
+    """On a treadmill the stance ankle moves backwards with the belt and the lab COM nearly stands still:
+    with the belt speed given, the step is the overground one."""
+    over = _one_step(_cfg())
+    tread = _one_step(_cfg(treadmill_belt_speed_mps=belt), ankle_speed=-belt, ground_speed=-belt)
+    assert (tread.com_x, tread.omega) == (pytest.approx(over.com_x), pytest.approx(over.omega))
+    assert tread.com_xdot == pytest.approx(over.com_xdot, abs=1e-9)
+    assert tread.energy == pytest.approx(over.energy, abs=1e-9)
+    with pytest.raises(Exception, match="treadmill_belt_speed_mps"):
+        StepChecker(_cfg(treadmill_belt_speed_mps=-1.0))
+
+
+@pytest.mark.parametrize("heading", [20.0, 45.0, 135.0, 200.0])
+def test_a_heading_in_degrees_fixes_the_progression(heading: float) -> None:
+    detected = _one_step(_cfg(), heading=heading)
+    fixed = _one_step(_cfg(progression_axis=heading), heading=heading)
+    assert fixed.heading_deg == pytest.approx(heading)
+    assert fixed.energy == pytest.approx(detected.energy, abs=1e-9)
+    # a heading 90 degrees off sees no forward motion at all: x = 0, xdot = 0
+    off = _one_step(_cfg(progression_axis=heading + 90.0), heading=heading)
+    assert off.com_x == pytest.approx(0.0, abs=1e-9) and off.com_xdot == pytest.approx(0.0, abs=1e-9)
+
+
+def test_omega_mode_subject_changes_the_energy_by_the_omega_difference_alone() -> None:
+    """Switching omega per step -> the subject's running mean changes the energy by exactly
+    -1/2 (omega_s^2 - omega^2) x^2 (the same x and xdot)."""
+    cfg_step, cfg_subject = _cfg(), _cfg(omega_mode="subject")
+    t = np.arange(1.0, 6.0, 1 / FS)
+    omegas = []
+    per_mode = {}
+    for mode, cfg in (("step", cfg_step), ("subject", cfg_subject)):
+        checker = StepChecker(cfg)
+        steps = []
+        # three steps on one stance foot pattern, with COM heights 0.85, 0.90, 0.95 m (different omegas)
+        for k, height in enumerate((0.85, 0.90, 0.95)):
+            t0 = 1.0 + 1.5 * k
+            tk = t[(t >= t0) & (t < t0 + 1.5)]
+            x = -0.12 + 0.5 * (tk - (t0 + 0.7))
+            rel_rows = [np.array([xi, 0.0, height]) for xi in x]
+            far = np.full(3, 5.0)
+            stance = "right" if k % 2 == 0 else "left"
+            side = "left" if stance == "right" else "right"
+            for ev in (GaitEvent(int((t0 + 0.5) * NS_PER_S), stance, "heel_contact"),
+                       GaitEvent(int((t0 + 0.7) * NS_PER_S), side, "toe_off")):
+                steps += checker.add_event(ev)[0]
+            for ti, rel in zip(tk, rel_rows):
+                v = np.array([0.5, 0.0, 0.0])
+                rl, rr = (rel, far) if stance == "left" else (far, rel)
+                steps += checker.add_com(ComSample(int(round(ti * NS_PER_S)), rel, v, rl, v, rr, v))[0]
+        per_mode[mode] = steps
+    step_steps, subject_steps = per_mode["step"], per_mode["subject"]
+    assert len(step_steps) == len(subject_steps) == 3
+    omegas = [s.omega for s in step_steps]
+    assert len(set(round(w, 6) for w in omegas)) == 3
+    for k, (a, b) in enumerate(zip(step_steps, subject_steps)):
+        assert b.omega == pytest.approx(np.mean(omegas[:k + 1]), rel=1e-12)
+        assert (b.com_x, b.com_xdot) == (a.com_x, a.com_xdot)
+        assert b.energy - a.energy == pytest.approx(-0.5 * (b.omega ** 2 - a.omega ** 2) * a.com_x ** 2, abs=1e-12)
+    with pytest.raises(Exception, match="omega_mode"):
+        StepChecker(_cfg(omega_mode="trial"))

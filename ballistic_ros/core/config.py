@@ -19,6 +19,7 @@ from .anthropometry import SegmentTable, make_table
 from .errors import ConfigError
 from . import regressions  # noqa: F401  (registers the marker-set regression functions)
 from .markerset import MarkerSet
+from .progression import parse_heading
 from .records import Foot
 
 _AXES = ("+x", "-x", "+y", "-y")
@@ -199,9 +200,9 @@ def resolve(flat: Mapping[str, Any]) -> Config:
                          _number(p, "events.silence_s", 0.0, lo_open=True),
                          _number(p, "events.baseline_s", 0.0, lo_open=True),
                          _number(p, "events.kinematic_max_disagreement_s", 0.0))
-    axis = str(p.get("progression_axis") or "")
-    if axis and axis not in _AXES:
-        raise ConfigError(f"progression_axis: expected '' (detect) or one of {', '.join(_AXES)}, got {axis!r}")
+    raw_axis = p.get("progression_axis")
+    axis = "" if raw_axis is None else str(raw_axis).strip()
+    parse_heading(axis)  # a named axis or a heading in degrees (ConfigError otherwise)
     topics = {k: v for k, v in _sub(p, "topics.").items()}
     for foot in ("load_left", "load_right"):
         topics[foot] = _strings(p, f"topics.{foot}")

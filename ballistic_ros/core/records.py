@@ -116,7 +116,7 @@ class Step:
     energy: float         # J/kg, orbital energy 0.5*xdot^2 - 0.5*omega^2*x^2
     margin: float         # m, capture margin x + xdot/omega
     holds: bool           # xdot > -omega*x
-    progression: str = "+x"   # axis used, '+x', '-x', '+y', '-y'
+    heading_deg: float = 0.0  # progression heading used (degrees from +x towards +y)
     heel_contact_ns: int = 0  # stance foot's heel contact opening the double support
     quality: str = ""         # '' or a ';'-joined list of data-quality notes
 

@@ -1,10 +1,20 @@
 """The checker stage: COM samples + gait events -> one verdict per toe-off.
 
 At a toe-off of foot F at t (stance S = the other foot), once S's heel contact h < t
-opened the double support: progression axis (parameter, or the dominant axis of the mean
-velocity of COM minus ankle_S over [h, t]); x, xdot = COM minus ankle_S along it,
-linearly interpolated at t; omega = sqrt(g / l), l the mean sagittal COM-ankle_S distance
-over [h, t] (the study's method, section 3.2); energy, margin, holds from core.pendulum.
+opened the double support (the study's section 3.2.3 throughout):
+
+- progression e: a horizontal unit vector, ``progression_axis`` (a named axis or a heading in
+  degrees), else the direction of the mean horizontal velocity of COM minus ankle_S over
+  [h, t] (forward overground and on a treadmill alike; any heading, per step);
+- x = (COM - ankle_S) . e at t: the stance ankle at the toe-off instant is the origin;
+- xdot = (COM velocity - ground velocity) . e at t: the stance ankle is the pendulum's pivot at
+  rest, so its own motion (the foot still rolling onto the ground) is not subtracted; the
+  ground is the lab overground, the belt on a treadmill (``treadmill_belt_speed_mps``, the
+  belt surface moving backwards along e at that speed);
+- omega = sqrt(g / l), l the mean sagittal COM-ankle_S distance over [h, t]; with
+  ``omega_mode: subject`` the running mean of the steps' omegas so far (one omega per subject,
+  as the study reports it);
+- energy, margin, holds from core.pendulum; all values interpolated linearly at t.
 """
 from __future__ import annotations
 
@@ -13,8 +23,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import pendulum
-from .com import axis_vector, detect_axis
 from .config import Config
+from .errors import ConfigError
+from .progression import direction_of, heading_of, parse_heading, unit_vector
 from .records import NS_PER_S, ComSample, Foot, GaitEvent, QualityIssue, Step, format_time_ns, other_foot
 
 #: COM history kept beyond the longest double support (s of data time): covers how late the events may
@@ -24,6 +35,28 @@ from .records import NS_PER_S, ComSample, Foot, GaitEvent, QualityIssue, Step, f
 _HISTORY_MARGIN_S = 30.0
 #: Initial COM history buffer rows (grows as needed).
 _HISTORY_START = 1024
+#: Columns of a COM history row: COM - left ankle, its velocity, COM - right ankle, its velocity, lab COM
+#: velocity (3 each).
+_REL_L, _VEL_L, _REL_R, _VEL_R, _LAB_VEL = (slice(i, i + 3) for i in range(0, 15, 3))
+_COLUMNS = 15
+_OMEGA_MODES = ("step", "subject")
+
+
+def belt_speed(cfg: Config) -> float:
+    """``treadmill_belt_speed_mps`` (m/s, >= 0; 0 = overground)."""
+    value = cfg.params.get("treadmill_belt_speed_mps", 0.0)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < 10:
+        raise ConfigError(f"treadmill_belt_speed_mps: expected a belt speed in m/s (0 = overground, < 10), "
+                          f"got {value!r}")
+    return float(value)
+
+
+def omega_mode(cfg: Config) -> str:
+    """``omega_mode``: ``step`` (each step its own omega) or ``subject`` (running mean over the steps)."""
+    mode = str(cfg.params.get("omega_mode", "step"))
+    if mode not in _OMEGA_MODES:
+        raise ConfigError(f"omega_mode: expected one of {', '.join(_OMEGA_MODES)}, got {mode!r}")
+    return mode
 
 
 @dataclass
@@ -41,6 +74,12 @@ class StepChecker:
 
     def __init__(self, cfg: Config) -> None:
         self.cfg = cfg
+        heading = parse_heading(cfg.progression_axis)
+        self._fixed_e = None if heading is None else unit_vector(heading)
+        self._belt_speed = belt_speed(cfg)
+        self._omega_mode = omega_mode(cfg)
+        self._omega_sum = 0.0
+        self._omega_n = 0
         self._keep_ns = int((cfg.max_double_support_s + _HISTORY_MARGIN_S) * NS_PER_S)
         self.step_count = 0
         self.reset()
@@ -49,7 +88,7 @@ class StepChecker:
         """Forget history and events (stamps went backwards); the step count goes on."""
         # COM history: rows [_lo, _hi) of a preallocated buffer (compacted when it fills up).
         self._stamp_buf = np.zeros(_HISTORY_START, dtype=np.int64)
-        self._row_buf = np.zeros((_HISTORY_START, 12))  # rel_l, vel_l, rel_r, vel_r
+        self._row_buf = np.zeros((_HISTORY_START, _COLUMNS))
         self._lo = 0
         self._hi = 0
         self._oldest: int | None = None  # stamp of row _lo (a Python int, for the per-sample trim)
@@ -80,10 +119,11 @@ class StepChecker:
             hi = self._compact()
         self._stamp_buf[hi] = stamp
         row = self._row_buf[hi]
-        row[0:3] = s.rel_left
-        row[3:6] = s.rel_left_vel
-        row[6:9] = s.rel_right
-        row[9:12] = s.rel_right_vel
+        row[_REL_L] = s.rel_left
+        row[_VEL_L] = s.rel_left_vel
+        row[_REL_R] = s.rel_right
+        row[_VEL_R] = s.rel_right_vel
+        row[_LAB_VEL] = s.lab_vel
         self._hi = hi + 1
         if self._oldest is None:
             self._oldest = stamp
@@ -107,7 +147,7 @@ class StepChecker:
         if n > size // 2:
             size *= 2
         stamps = np.zeros(size, dtype=np.int64)
-        rows = np.zeros((size, 12))
+        rows = np.zeros((size, _COLUMNS))
         stamps[:n] = self._stamp_buf[lo:hi]
         rows[:n] = self._row_buf[lo:hi]
         self._stamp_buf, self._row_buf = stamps, rows
@@ -168,8 +208,8 @@ class StepChecker:
     def _compute(self, p: _Pending, issues: list[QualityIssue]) -> Step | None:
         stamps = self._stamp_buf[self._lo:self._hi]
         rows = self._row_buf[self._lo:self._hi]
-        off = 0 if p.stance == "left" else 6
-        rel, vel = rows[:, off:off + 3], rows[:, off + 3:off + 6]
+        rel, vel = (rows[:, _REL_L], rows[:, _VEL_L]) if p.stance == "left" else (rows[:, _REL_R], rows[:, _VEL_R])
+        lab_vel = rows[:, _LAB_VEL]
         lo = int(np.searchsorted(stamps, p.heel_contact_ns, side="left"))
         hi = int(np.searchsorted(stamps, p.toe_off_ns, side="left"))  # first sample >= t
         when = f"toe-off at {format_time_ns(p.toe_off_ns)} s ({p.side})"
@@ -179,22 +219,31 @@ class StepChecker:
             return None
         a = max(hi - 1, 0)
         window = slice(lo, hi + 1)
-        if not (np.all(np.isfinite(rel[window])) and np.all(np.isfinite(vel[window]))) or hi - lo < 1:
+        if not all(np.all(np.isfinite(v[window])) for v in (rel, vel, lab_vel)) or hi - lo < 1:
             issues.append(QualityIssue(p.toe_off_ns, self.node, "WARN",
                                        f"{when}: COM invalid during the double support (marker gap); no verdict",
                                        key=""))
             return None
-        axis = self.cfg.progression_axis or detect_axis(vel[lo:hi + 1, :2].mean(axis=0))
-        e = axis_vector(axis)
+        e = self._fixed_e if self._fixed_e is not None else direction_of(vel[lo:hi + 1, :2].mean(axis=0))
+        if e is None:
+            issues.append(QualityIssue(p.toe_off_ns, self.node, "WARN",
+                                       f"{when}: the COM hardly moved relative to the {p.stance} ankle over the "
+                                       f"double support, so it has no walking direction; no verdict "
+                                       f"(set progression_axis to fix one)", key=""))
+            return None
         ta, tb = stamps[a], stamps[hi]
         frac = 0.0 if tb == ta else (p.toe_off_ns - ta) / (tb - ta)
         rel_t = rel[a] + frac * (rel[hi] - rel[a])
-        vel_t = vel[a] + frac * (vel[hi] - vel[a])
+        lab_vel_t = lab_vel[a] + frac * (lab_vel[hi] - lab_vel[a])
         x = float(rel_t[:2] @ e)
-        xdot = float(vel_t[:2] @ e)
+        xdot = float(lab_vel_t[:2] @ e) + self._belt_speed
         in_ds = slice(lo, hi) if stamps[hi] > p.toe_off_ns else slice(lo, hi + 1)
         sag = np.hypot(rel[in_ds, :2] @ e, rel[in_ds, 2])
         omega = float(pendulum.natural_frequency(float(sag.mean()), self.cfg.gravity))
+        self._omega_sum += omega
+        self._omega_n += 1
+        if self._omega_mode == "subject":
+            omega = self._omega_sum / self._omega_n
         self.step_count += 1
         quality = [f"{s} approximated" for s in self.cfg.markers.approximations]
         return Step(
@@ -203,4 +252,4 @@ class StepChecker:
             energy=float(pendulum.orbital_energy(x, xdot, omega)),
             margin=float(pendulum.capture_margin(x, xdot, omega)),
             holds=bool(pendulum.condition_holds(x, xdot, omega)),
-            progression=axis, heel_contact_ns=p.heel_contact_ns, quality=";".join(quality))
+            heading_deg=heading_of(e), heel_contact_ns=p.heel_contact_ns, quality=";".join(quality))
