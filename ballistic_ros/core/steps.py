@@ -40,6 +40,11 @@ _HISTORY_START = 1024
 _REL_L, _VEL_L, _REL_R, _VEL_R, _LAB_VEL = (slice(i, i + 3) for i in range(0, 15, 3))
 _COLUMNS = 15
 _OMEGA_MODES = ("step", "subject")
+#: A stance ankle moving backwards faster than this over the double support (m/s, relative to the ground
+#: as configured) is not a foot on the ground: a treadmill whose belt speed is not set (the belt carries
+#: the foot back at the walking speed, >= 0.4 m/s even for slow gait). Overground a rolling stance foot
+#: moves forward (+0.05..+0.13 m/s on the Vicon trials).
+_BACKWARD_FOOT_MPS = 0.3
 
 
 def belt_speed(cfg: Config) -> float:
@@ -80,6 +85,7 @@ class StepChecker:
         self._omega_mode = omega_mode(cfg)
         self._omega_sum = 0.0
         self._omega_n = 0
+        self._backwards_open = False
         self._keep_ns = int((cfg.max_double_support_s + _HISTORY_MARGIN_S) * NS_PER_S)
         self.step_count = 0
         self.reset()
@@ -237,6 +243,19 @@ class StepChecker:
         lab_vel_t = lab_vel[a] + frac * (lab_vel[hi] - lab_vel[a])
         x = float(rel_t[:2] @ e)
         xdot = float(lab_vel_t[:2] @ e) + self._belt_speed
+        quality = [f"{s} approximated" for s in self.cfg.markers.approximations]
+        ankle_speed = float((lab_vel[lo:hi + 1, :2] - vel[lo:hi + 1, :2]).mean(axis=0) @ e) + self._belt_speed
+        backwards = ankle_speed < -_BACKWARD_FOOT_MPS
+        if backwards:
+            quality.append("stance foot moving backwards")
+        if backwards and not self._backwards_open:  # once per episode of such steps
+            issues.append(QualityIssue(p.toe_off_ns, self.node, "WARN",
+                                       f"{when}: the {p.stance} (stance) ankle moved backwards at "
+                                       f"{-ankle_speed:.2f} m/s over the double support: a treadmill? com_xdot "
+                                       f"is relative to the ground; set treadmill_belt_speed_mps "
+                                       f"(now {self._belt_speed:g}); every such step is flagged",
+                                       key="foot_backwards"))
+        self._backwards_open = backwards
         in_ds = slice(lo, hi) if stamps[hi] > p.toe_off_ns else slice(lo, hi + 1)
         sag = np.hypot(rel[in_ds, :2] @ e, rel[in_ds, 2])
         omega = float(pendulum.natural_frequency(float(sag.mean()), self.cfg.gravity))
@@ -245,7 +264,6 @@ class StepChecker:
         if self._omega_mode == "subject":
             omega = self._omega_sum / self._omega_n
         self.step_count += 1
-        quality = [f"{s} approximated" for s in self.cfg.markers.approximations]
         return Step(
             step=self.step_count, side=p.side, stance=p.stance, toe_off_ns=p.toe_off_ns,
             com_x=x, com_xdot=xdot, omega=omega,
