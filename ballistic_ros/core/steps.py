@@ -70,6 +70,8 @@ class _Pending:
     stance: Foot
     toe_off_ns: int
     heel_contact_ns: int
+    toe_off_source: str = "load"       # GaitEvent.source of the toe-off (its timing uncertainty)
+    heel_contact_source: str = "load"  # ... and of the stance foot's heel contact
 
 
 class StepChecker:
@@ -104,6 +106,7 @@ class StepChecker:
     def _reset_events(self) -> None:
         self._last_event: int | None = None
         self._heel_contact: dict[str, int | None] = {"left": None, "right": None}
+        self._heel_contact_source: dict[str, str] = {"left": "load", "right": "load"}
         self._toe_off: dict[str, int | None] = {"left": None, "right": None}
         self._pending: list[_Pending] = []
 
@@ -170,6 +173,7 @@ class StepChecker:
         self._last_event = e.stamp_ns
         if e.kind == "heel_contact":
             self._heel_contact[e.foot] = e.stamp_ns
+            self._heel_contact_source[e.foot] = e.source
             return self._resolve(issues)
         self._toe_off[e.foot] = e.stamp_ns
         stance = other_foot(e.foot)
@@ -183,7 +187,8 @@ class StepChecker:
                                        f"{(e.stamp_ns - h) / NS_PER_S:.2f} s exceeds max_double_support_s; "
                                        f"no verdict", key=""))
             return self._resolve(issues)
-        self._pending.append(_Pending(e.foot, stance, e.stamp_ns, h))
+        self._pending.append(_Pending(e.foot, stance, e.stamp_ns, h, e.source,
+                                      self._heel_contact_source[stance]))
         return self._resolve(issues)
 
     def flush(self) -> tuple[list[Step], list[QualityIssue]]:
