@@ -9,7 +9,7 @@ Starts ``marker_ingest``, ``com_estimator``, ``gait_events`` and ``checker`` (or
 ``--log-level``, further ``--params-file``) is passed to every node. The executables are found like
 ``ros2 run`` finds them: next to this one (``<prefix>/lib/ballistic_ros``), else through the ament index
 (``AMENT_PREFIX_PATH`` -> ``share/ament_index/resource_index/packages/ballistic_ros`` ->
-``<prefix>/lib/ballistic_ros``). The nodes share this process's stdout/stderr.
+``<prefix>/lib/ballistic_ros``).
 
 This is what ``launch/ballistic.launch.py`` does on a full ROS install (no ``ros2 launch`` here). Nothing here
 imports rclpy.
@@ -18,10 +18,21 @@ Signals: SIGINT/SIGTERM are forwarded (as SIGINT) to every node once; a node sti
 killed, so ``ballistic_up`` is gone within 2 s. The nodes run in their own process group (a Ctrl-C in the
 terminal reaches them once, through this supervisor) and get SIGTERM if the supervisor dies.
 
-Exit status: 0 after a requested shutdown in which every node exited cleanly; 1 if a node dies on its own
-(the others are then stopped: one line ``ballistic_up: <node> exited with status N`` on stderr; a node
-refusing its parameters has already said why), or did not exit cleanly when asked; 2 on bad arguments or a
-missing executable.
+Output: each node's stdout and stderr pass through this process line by line (to its stdout and stderr),
+and the last :data:`TAIL_LINES` lines of each node are kept. When a node exits on its own, or exits non-zero
+while being stopped, its name, its exit status and those last lines (where the node states its cause: a
+refused parameter, a fault with its traceback) are printed on stderr::
+
+    ballistic_up: com_estimator exited with status 1; stopping the other nodes
+    ballistic_up: com_estimator: last lines of its log:
+    ballistic_up: com_estimator: | [ERROR] [...] [com_estimator]: fault in on_frame (...): ...; stopping (exit status 1)
+
+Node exit statuses (nodes/common.py): 0 after SIGINT/SIGTERM, 1 a fault (an unexpected exception), 2 invalid
+parameters; negative: killed by that signal.
+
+Exit status: 0 after a requested shutdown in which every node exited cleanly; 1 if a node exits on its own
+(whatever its status: a node never ends by itself; the others are then stopped) or did not exit cleanly
+when asked; 2 on bad arguments or a missing executable.
 """
 from __future__ import annotations
 
@@ -31,14 +42,21 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
+from collections import deque
 from collections.abc import Sequence
 from pathlib import Path
+from typing import IO, Any, BinaryIO
 
 PACKAGE = 'ballistic_ros'
 NODES = ('marker_ingest', 'com_estimator', 'gait_events', 'checker')
 STOP_GRACE_S = 1.8
 POLL_S = 0.05
+#: Lines of a node's output kept to report why it exited (a traceback's last frames and its cause line).
+TAIL_LINES = 8
+#: Wall seconds to wait, after a node exited, for the rest of its output to come through the pipes.
+DRAIN_S = 1.0
 
 
 def find_executable(name: str, here: Path | None = None) -> Path | None:
@@ -82,18 +100,105 @@ def parse_args(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
     return args, ros_args
 
 
-class Supervisor:
-    """The node processes, their shutdown and the exit status."""
+class _Output:
+    """One node's output: passed through line by line, its last lines kept."""
 
-    def __init__(self, commands: dict[str, list[str]]) -> None:
+    def __init__(self, name: str, write_lock: threading.Lock) -> None:
+        self.name = name
+        self.tail: deque[bytes] = deque(maxlen=TAIL_LINES)
+        self.lock = threading.Lock()
+        self.write_lock = write_lock
+        self.threads: list[threading.Thread] = []
+
+    def pump(self, src: IO[bytes], dst: BinaryIO) -> None:
+        """Start passing ``src`` through to ``dst`` (a thread until ``src`` ends)."""
+        thread = threading.Thread(target=self._run, args=(src, dst), name=f'{self.name}-output', daemon=True)
+        thread.start()
+        self.threads.append(thread)
+
+    def _run(self, src: IO[bytes], dst: BinaryIO) -> None:
+        try:
+            for line in iter(src.readline, b''):
+                with self.lock:
+                    self.tail.append(line)
+                with self.write_lock:
+                    try:
+                        dst.write(line)
+                        dst.flush()
+                    except (OSError, ValueError):  # our own output closed: keep draining the pipe
+                        pass
+        finally:
+            src.close()
+
+    def last_lines(self, timeout: float = DRAIN_S) -> list[str]:
+        """The node's last lines (after its output has ended, waiting at most ``timeout``)."""
+        deadline = time.monotonic() + timeout
+        for thread in self.threads:
+            thread.join(max(0.0, deadline - time.monotonic()))
+        with self.lock:
+            lines = list(self.tail)
+        return [line.decode('utf-8', 'replace').rstrip('\r\n') for line in lines if line.strip()]
+
+
+def _status(rc: int) -> str:
+    """``N`` or ``-N (killed by SIGNAME)``."""
+    if rc < 0:
+        try:
+            return f'{rc} (killed by {signal.Signals(-rc).name})'
+        except ValueError:
+            return str(rc)
+    return str(rc)
+
+
+class Supervisor:
+    """The node processes, their output, their shutdown and the exit status."""
+
+    def __init__(self, commands: dict[str, list[str]], stdout: BinaryIO | None = None,
+                 stderr: BinaryIO | None = None, env: dict[str, str] | None = None) -> None:
         self.commands = commands
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.outputs: dict[str, _Output] = {}
         self.stopping = False
         self.failed: str | None = None
+        self.stdout = stdout if stdout is not None else sys.stdout.buffer
+        self.stderr = stderr if stderr is not None else sys.stderr.buffer
+        self.env = env
+        self._write_lock = threading.Lock()
 
     def start(self) -> None:
+        env = dict(os.environ if self.env is None else self.env)
+        env.setdefault('PYTHONUNBUFFERED', '1')  # the nodes' own prints come through as they happen
+        if _isatty(self.stderr):
+            env.setdefault('RCUTILS_COLORIZED_OUTPUT', '1')  # keep the log colours in a terminal
         for name, cmd in self.commands.items():
-            self.procs[name] = subprocess.Popen(cmd, preexec_fn=_die_with_parent)  # noqa: PLW1509
+            proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
+                                    env=env, preexec_fn=_die_with_parent)  # noqa: PLW1509
+            out = _Output(name, self._write_lock)
+            assert proc.stdout is not None and proc.stderr is not None
+            out.pump(proc.stdout, self.stdout)
+            out.pump(proc.stderr, self.stderr)
+            self.procs[name] = proc
+            self.outputs[name] = out
+
+    def say(self, line: str) -> None:
+        """One line of our own on stderr (never split by a node's line)."""
+        with self._write_lock:
+            try:
+                self.stderr.write(f'ballistic_up: {line}\n'.encode())
+                self.stderr.flush()
+            except (OSError, ValueError):
+                pass
+
+    def report_exit(self, name: str, rc: int, what: str) -> None:
+        """A node's exit status and its last lines (its cause)."""
+        self.say(f'{name} exited with status {_status(rc)}{what}')
+        lines = self.outputs[name].last_lines() if name in self.outputs else []
+        if lines:
+            self.say(f'{name}: last lines of its log:')
+            for line in lines:
+                self.say(f'{name}: | {line}')
+        else:
+            self.say(f'{name}: its log is empty')
 
     def request_stop(self, signum: int = signal.SIGINT, _frame: object = None) -> None:
         if self.stopping:
@@ -112,9 +217,8 @@ class Supervisor:
                 rc = p.poll()
                 if rc is not None:
                     self.failed = name
-                    print(f'ballistic_up: {name} exited with status {rc}; stopping the other nodes',
-                          file=sys.stderr, flush=True)
                     self.request_stop()
+                    self.report_exit(name, rc, '; stopping the other nodes')
                     break
             else:
                 time.sleep(POLL_S)
@@ -123,13 +227,22 @@ class Supervisor:
             try:
                 p.wait(max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
-                print(f'ballistic_up: {name} did not stop within {STOP_GRACE_S:g} s; killed', file=sys.stderr,
-                      flush=True)
+                self.say(f'{name} did not stop within {STOP_GRACE_S:g} s; killed')
                 p.kill()
                 p.wait()
+            else:
+                if name != self.failed and p.returncode != 0:
+                    self.report_exit(name, p.returncode, ' when asked to stop')
         if self.failed is not None:
             return 1
         return 0 if all(p.returncode == 0 for p in self.procs.values()) else 1
+
+
+def _isatty(stream: Any) -> bool:
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):
+        return False
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -44,10 +44,36 @@ Data-quality reporting
     Core stages return :class:`~ballistic_ros.core.records.QualityIssue` records (they keep their own
     episodes); :meth:`BallisticNode.publish_issues` publishes each as ``wire.encode_issue``. The node's
     own problems go through :meth:`BallisticNode.report` (once per episode key until
-    :meth:`BallisticNode.clear`): malformed input (an ``InputError`` from a decoder, or any other exception
-    in a callback: logged, reported, never a crash) and stale input (an input that flowed and then went
-    silent for more than :data:`STALE_S` s of wall time; one warning per episode, cleared when it flows
-    again). Input stamps going backwards are handled by the core stages themselves (they reset and report).
+    :meth:`BallisticNode.clear`): malformed input (an ``InputError`` from a decoder or a stage: reported,
+    the message dropped, the node goes on), stale input (an input that flowed and then went silent for more
+    than :data:`STALE_S` s of wall time; one warning per episode, cleared when it flows again) and an input
+    that never started (a watched topic with no message :data:`NEVER_STARTED_S` s of wall time after the
+    node's first message on any input: one warning naming the topic and what the graph shows, no publisher
+    or a publisher of another type). Input stamps going backwards are handled by the core stages themselves
+    (they reset and report).
+
+Faults and exit statuses
+    What a callback (or the watchdog poll) raises decides what the node does:
+
+    - ``InputError`` (a malformed message, from the decoder or a stage): WARN on /ballistic/warnings once
+      per episode, the message dropped, the node goes on.
+    - ``ConfigError`` (a parameter found invalid once the data shows it, e.g. ``filter.cutoff_hz`` above the
+      Nyquist frequency of the detected marker rate): one ERROR line ``invalid parameter <name>: <why>`` in
+      the log and on /ballistic/warnings, then the process exits with :data:`EXIT_CONFIG` (2).
+    - any other exception (a bug): logged with its type, message and traceback, ERROR on
+      /ballistic/warnings, then the process exits with :data:`EXIT_FAULT` (1). A fault in the computation
+      must not keep producing numbers, and a supervisor (``ballistic_up``, launch ``respawn``) sees it.
+
+    Exit statuses: 0 after SIGINT/SIGTERM; 1 = a fault (the above, or an unexpected error at start);
+    2 = invalid parameters (refused at start: one line ``invalid parameter <name>: <why>``, also for a params
+    file that cannot be read, is not UTF-8, or has a section other than ``/**``; or when the detected rate
+    makes them invalid). With several nodes in one process (``monitor``) the first fault ends the process.
+    Before exiting, the node waits (at most :data:`ACK_WAIT_S`) until its ERROR warning is acknowledged.
+
+    Test hook (fault injection, never set in production): ``BALLISTIC_FAULT_INJECT=<node>:<callback>[:<kind>]``
+    makes that callback of that node (a subscription callback's name such as ``on_frame``, ``on_load``, or
+    ``poll`` for the watchdog) raise ``<kind>`` (``RuntimeError``, the default, ``InputError`` or
+    ``ConfigError``) at every call; see :data:`FAULT_INJECT_ENV`.
 
 Executor
     :func:`run_node` spins all nodes of a process on one ``rclpy.experimental.EventsExecutor`` (about twice
@@ -56,6 +82,13 @@ Executor
     EventsExecutor fire continuously with a steady clock and stop with ``use_sim_time``, so none is used).
     ``BALLISTIC_EXECUTOR=single`` selects the SingleThreadedExecutor instead. SIGINT and SIGTERM (rclpy's
     handlers) shut the context down; the loop ends and the process exits 0 well within 2 s.
+
+Parameters files
+    Before rclpy reads them, :func:`run_node` reads every ``--params-file`` of its arguments with
+    :func:`ballistic_ros.core.config.read_params_file` (the offline tools' reader, which types values as rcl
+    does): a file that cannot be read, is not UTF-8 or valid YAML, or has a section other than ``/**`` (a
+    node section would configure one live node but every offline stage) is refused with one line and exit
+    status 2, as the offline tools refuse it.
 """
 from __future__ import annotations
 
@@ -74,23 +107,38 @@ from typing import Any
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ballistic_ros import wire
-from ballistic_ros.core.config import Config, load_config
+from ballistic_ros.core.config import Config, load_config, read_params_file
 from ballistic_ros.core.errors import ConfigError, InputError
 from ballistic_ros.core.records import NS_PER_S, QualityIssue, format_time_ns
 
 #: Wall-clock seconds without a message, after messages flowed, before an input is reported stale.
 STALE_S = 0.5
+#: Wall-clock seconds after the node's first input message before a watched input that has delivered nothing
+#: is reported: a driver or player starts its topics within a fraction of a second of each other, and 3 s
+#: leaves room for discovery and matching on a loaded machine (seconds, not minutes: the user is told soon).
+NEVER_STARTED_S = 3.0
 #: Watchdog poll period (s of wall time).
 POLL_S = 0.05
 #: Wall seconds the DDS teardown may take before the process exits anyway (SIGINT -> gone within 2 s).
 TEARDOWN_S = 1.0
-#: Exit status when the configuration is invalid.
+#: Exit status after an unexpected exception (a bug): logged with its traceback, ERROR on /ballistic/warnings.
+EXIT_FAULT = 1
+#: Exit status when the configuration is invalid (at start, or once the detected marker rate shows it).
 EXIT_CONFIG = 2
+#: Wall seconds a failing node waits for its ERROR warning to be acknowledged before it exits.
+ACK_WAIT_S = 1.0
+
+#: Test hook (fault injection; never set in production): ``<node>:<callback>[:<kind>]`` makes that callback
+#: of that node raise ``<kind>`` at every call (see the module docstring).
+FAULT_INJECT_ENV = 'BALLISTIC_FAULT_INJECT'
+_INJECTABLE: dict[str, type[Exception]] = {'RuntimeError': RuntimeError, 'InputError': InputError,
+                                           'ConfigError': ConfigError}
 
 #: 0 = KEEP_ALL (see the QoS table above).
 DEFAULT_INPUT_DEPTH = 0
@@ -152,12 +200,56 @@ class StartupError(Exception):
     """The node refuses to start (message: one line)."""
 
 
+class InjectedFault(RuntimeError):
+    """Raised by the fault-injection test hook (:data:`FAULT_INJECT_ENV`)."""
+
+
+def injected_fault(node: str, callback: str) -> type[Exception] | None:
+    """The exception type the test hook injects into ``node``'s ``callback``, or None (the normal case)."""
+    spec = os.environ.get(FAULT_INJECT_ENV, '')
+    if not spec:
+        return None
+    parts = spec.split(':')
+    if len(parts) < 2 or parts[0] != node or parts[1] != callback:
+        return None
+    kind = parts[2] if len(parts) > 2 else 'RuntimeError'
+    return InjectedFault if kind == 'RuntimeError' else _INJECTABLE.get(kind, InjectedFault)
+
+
+def _with_fault(node: str, name: str, callback: Callable[..., Any]) -> Callable[..., Any]:
+    """``callback``, or (test hook) a callback raising the injected exception."""
+    fault = injected_fault(node, name)
+    if fault is None:
+        return callback
+
+    def faulty(*_args: Any, **_kwargs: Any) -> Any:
+        what = 'filter.cutoff_hz: fault injected' if fault is ConfigError else 'fault injected'
+        raise fault(f'{what} by {FAULT_INJECT_ENV}={os.environ.get(FAULT_INJECT_ENV)}')
+
+    return faulty
+
+
+def msg_type_name(msg_type: Any) -> str:
+    """``pkg/msg/Name`` of a message class (as the ROS graph reports topic types)."""
+    return f'{msg_type.__module__.split(".")[0]}/msg/{msg_type.__name__}'
+
+
 @dataclass
 class _Watch:
     topic: str
+    type_name: str = ''
+    sub: Any = None
     last_wall: float | None = None
     last_stamp: int | None = None
     stale: bool = False
+    never_reported: bool = False
+
+
+@dataclass(frozen=True)
+class Failure:
+    """Why a node stops: the exit status and the one-line cause."""
+    code: int
+    line: str
 
 
 class BallisticNode(Node):
@@ -183,6 +275,11 @@ class BallisticNode(Node):
         self._next_poll = 0.0
         #: Newest capture stamp seen on any input (stamp of the node's own reports).
         self.last_stamp_ns: int | None = None
+        #: Wall time (monotonic) of the first message on any input (the never-started watchdog's origin).
+        self.first_input_wall: float | None = None
+        #: Set when the node cannot go on (see "Faults and exit statuses"); run_node then exits.
+        self.failure: Failure | None = None
+        self._poll_impl = _with_fault(self.NODE_NAME, 'poll', self._poll)
 
     # -- configuration -----------------------------------------------------------------------------------
     def _load_config(self) -> Config:
@@ -208,10 +305,14 @@ class BallisticNode(Node):
     # -- warnings ----------------------------------------------------------------------------------------
     def publish_issues(self, issues: Iterable[QualityIssue]) -> None:
         """Publish core data-quality issues on /ballistic/warnings (and log them)."""
+        logger = self.get_logger()
         for issue in issues:
             self.warnings_pub.publish(wire.encode_issue(issue, self.subject_id))
-            log = self.get_logger().error if issue.level == 'ERROR' else self.get_logger().warning
-            log(issue.message)
+            # one call site per severity: rclpy refuses a call site whose severity changes between calls
+            if issue.level == 'ERROR':
+                logger.error(issue.message)
+            else:
+                logger.warning(issue.message)
 
     def report(self, key: str, message: str, stamp_ns: int | None = None, level: str = 'WARN',
                **values: str) -> None:
@@ -235,39 +336,67 @@ class BallisticNode(Node):
     # -- subscriptions -----------------------------------------------------------------------------------
     def subscribe(self, msg_type: Any, topic: str, callback: Callable[[bytes], None], qos_profile: QoSProfile,
                   watch: bool = False) -> Any:
-        """Raw (CDR bytes) subscription whose callback never takes the node down.
+        """Raw (CDR bytes) subscription whose callback's exceptions are handled as documented above.
 
-        ``InputError`` -> 'malformed message on <topic>' (once per episode, until a message is processed);
-        any other exception -> the same with the exception, level ERROR, and a traceback in the log.
-        ``watch``: the stale-input watchdog covers this topic.
+        ``InputError`` -> 'malformed message on <topic>' (WARN, once per episode, until a message is
+        processed), the message dropped; any other exception -> :meth:`fail` (the node stops).
+        ``watch``: the stale-input and never-started watchdogs cover this topic.
         """
         key = f'malformed:{topic}'
         if watch:
-            self._watches[topic] = _Watch(topic)
+            self._watches[topic] = _Watch(topic, msg_type_name(msg_type))
         entry = self._watches.get(topic)
         open_ = self._open
+        work = _with_fault(self.NODE_NAME, getattr(callback, '__name__', ''), callback)
 
         def guarded(raw: bytes) -> None:
+            now = time.monotonic()
             if entry is not None:
-                entry.last_wall = time.monotonic()
+                entry.last_wall = now
+            if self.first_input_wall is None:
+                self.first_input_wall = now
+            if self.failure is not None:
+                return  # stopping: nothing more is computed
             try:
-                callback(raw)
+                work(raw)
             except InputError as err:
                 self.report(key, f'malformed message on {topic} since {self._since()} s: {err}; dropped',
                             topic=topic)
                 return
-            except Exception as err:  # a bug must not stop the node: report it and go on
-                if key not in open_:
-                    self.get_logger().error(f'{topic}: {type(err).__name__}: {err}\n{traceback.format_exc()}')
-                self.report(key, f'message on {topic} since {self._since()} s could not be processed '
-                                 f'({type(err).__name__}: {err}); dropped', level='ERROR', topic=topic)
+            except Exception as err:  # noqa: BLE001 - a parameter or a bug: the node stops, saying why
+                self.fail(err, f'{getattr(callback, "__name__", "callback")} ({topic})')
                 return
             if key in open_:
                 open_.discard(key)
 
         sub = self.create_subscription(msg_type, topic, guarded, qos_profile, raw=True)
+        if entry is not None:
+            entry.sub = sub
         self._connections.append([sub, 0])
         return sub
+
+    def fail(self, err: BaseException, where: str) -> None:
+        """The node cannot go on: log the cause, publish it (ERROR) on /ballistic/warnings, and have
+        :func:`run_node` exit with :data:`EXIT_CONFIG` (a ConfigError) or :data:`EXIT_FAULT` (anything else)."""
+        if self.failure is not None:
+            return
+        logger = self.get_logger()
+        if isinstance(err, ConfigError):
+            code = EXIT_CONFIG
+            line = f'{config_error_line(err)} (found in {where}); stopping (exit status {code})'
+        else:
+            code = EXIT_FAULT
+            cause = ' '.join(f'{type(err).__name__}: {err}'.split())
+            logger.error(f'{where}: {type(err).__name__}: {err}\n'
+                         + ''.join(traceback.format_exception(type(err), err, err.__traceback__)).rstrip())
+            line = f'fault in {where}: {cause}; stopping (exit status {code})'
+        self.failure = Failure(code, line)
+        self._open.add('fatal')
+        try:
+            self.publish_issues([QualityIssue(self.stamp_now(), self.NODE_NAME, 'ERROR', line, 'fatal',
+                                              {'exit_status': str(code)})])
+        except Exception as pub_err:  # noqa: BLE001 - the log line must come out even if publishing fails
+            logger.error(f'{line} (could not publish it: {type(pub_err).__name__}: {pub_err})')
 
     def advertise(self, msg_type: Any, topic: str, qos_profile: QoSProfile) -> Any:
         """A publisher whose matched subscriptions are logged (see :meth:`_poll_connections`)."""
@@ -288,12 +417,21 @@ class BallisticNode(Node):
 
     # -- watchdog ----------------------------------------------------------------------------------------
     def poll(self, now: float | None = None) -> None:
-        """Stale-input watchdog (called by :func:`run_node` between callbacks, at most every POLL_S)."""
-        now = time.monotonic() if now is None else now
+        """The watchdogs (called by :func:`run_node` between callbacks); an exception -> :meth:`fail`."""
+        if self.failure is not None:
+            return
+        try:
+            self._poll_impl(time.monotonic() if now is None else now)
+        except Exception as err:  # noqa: BLE001 - as in a callback (see "Faults and exit statuses")
+            self.fail(err, 'poll')
+
+    def _poll(self, now: float) -> None:
+        """Stale-input and never-started watchdogs, connection logging (at most every POLL_S)."""
         if now < self._next_poll:
             return
         self._next_poll = now + POLL_S
         self._poll_connections()
+        self._poll_never_started(now)
         newly: list[_Watch] = []
         for w in self._watches.values():
             if w.last_wall is None:
@@ -316,6 +454,36 @@ class BallisticNode(Node):
             self.report(key, f'stale input: no message on {names} for {STALE_S:g} s (wall time) since the '
                              f'message stamped {since} s', stamp_ns=max(stamps) if stamps else None,
                         topics=names)
+
+    def _poll_never_started(self, now: float) -> None:
+        """One warning per watched input that has delivered nothing :data:`NEVER_STARTED_S` s after the
+        node's first input message (a wrong topic name or type, a sensor that never came up)."""
+        first = self.first_input_wall
+        if first is None or now - first <= NEVER_STARTED_S:
+            return
+        for w in self._watches.values():
+            if w.last_wall is not None or w.never_reported:
+                continue
+            w.never_reported = True
+            self.report(f'never:{w.topic}', f'no message on {w.topic} yet, {now - first:.1f} s (wall time) '
+                                            f'after the node\'s other inputs started: {self._graph_hint(w)}',
+                        topic=w.topic)
+
+    def _graph_hint(self, w: _Watch) -> str:
+        """What the ROS graph shows about a silent input (its publishers and their types)."""
+        name = w.sub.topic_name if w.sub is not None else w.topic
+        try:
+            infos = self.get_publishers_info_by_topic(name)
+            matched = w.sub.get_publisher_count() if w.sub is not None else 0
+        except Exception:  # noqa: BLE001 - the hint is best effort
+            return 'check the topic name and type'
+        other = sorted({i.topic_type for i in infos if i.topic_type != w.type_name})
+        if other:
+            return f'published as {", ".join(other)}, expected {w.type_name} (wrong message type?)'
+        if not infos:
+            return f'no publisher (expected {w.type_name}; wrong topic name, or its driver not running?)'
+        return (f'{len(infos)} publisher{"s" if len(infos) != 1 else ""} of {w.type_name} ({matched} matched) '
+                f'but no message delivered (QoS mismatch, or the source sends nothing?)')
 
 
     @property
@@ -397,9 +565,55 @@ def _teardown(executor: Any, nodes: list[BallisticNode], context: Any) -> None:
         context.destroy()
 
 
+def params_files(args: Sequence[str]) -> list[str]:
+    """The ``--params-file FILE`` arguments inside the ``--ros-args`` sections of ``args`` (as rcl reads them)."""
+    files: list[str] = []
+    inside = False
+    i = 0
+    while i < len(args):
+        arg = args[i]
+        if arg == '--ros-args':
+            inside = True
+        elif arg == '--':
+            inside = False
+        elif inside and arg == '--params-file' and i + 1 < len(args):
+            files.append(args[i + 1])
+            i += 1
+        i += 1
+    return files
+
+
+def check_params_files(args: Sequence[str]) -> str | None:
+    """The one-line refusal of the first params file the offline reader refuses, or None (all fine)."""
+    for path in params_files(args):
+        try:
+            read_params_file(path)
+        except ConfigError as err:
+            return config_error_line(err)
+    return None
+
+
+def _end(code: int, exit_process: bool) -> int:
+    """Return ``code``, or (``exit_process``) end the process with it at once."""
+    if exit_process:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
+
+
+def _await_acks(node: BallisticNode) -> None:
+    """Give a failing node's ERROR warning time (at most ACK_WAIT_S) to reach its subscribers."""
+    try:
+        node.warnings_pub.wait_for_all_acked(Duration(nanoseconds=int(ACK_WAIT_S * NS_PER_S)))
+    except Exception:  # noqa: BLE001 - exiting anyway
+        pass
+
+
 def run_node(node_classes: Sequence[type[BallisticNode]] | type[BallisticNode],
              argv: Sequence[str] | None = None, exit_process: bool = False) -> int:
-    """Run one or more nodes in this process on one executor until SIGINT/SIGTERM; the exit status.
+    """Run one or more nodes in this process on one executor until SIGINT/SIGTERM or a fault; the exit
+    status (see "Faults and exit statuses" above).
 
     ``exit_process`` (the executables' ``main``): the teardown (nodes removed from the executor and
     destroyed, the DDS participant destroyed explicitly, so its peers see it leave at once) runs in a
@@ -408,8 +622,17 @@ def run_node(node_classes: Sequence[type[BallisticNode]] | type[BallisticNode],
     SIGINT, and within ``TEARDOWN_S`` even when rclpy's node destruction blocks).
     """
     classes = [node_classes] if isinstance(node_classes, type) else list(node_classes)
+    name = classes[0].NODE_NAME
     args = list(sys.argv if argv is None else argv)
-    rclpy.init(args=args)
+    refusal = check_params_files(args)
+    if refusal is not None:
+        rclpy.logging.get_logger(name).error(refusal)
+        return _end(EXIT_CONFIG, exit_process)
+    try:
+        rclpy.init(args=args)
+    except Exception as err:  # noqa: BLE001 - rcl refused the arguments (a params file it cannot parse)
+        rclpy.logging.get_logger(name).error(f'invalid arguments: {" ".join(str(err).split())}')
+        return _end(EXIT_CONFIG, exit_process)
     context = rclpy.get_default_context()
     nodes: list[BallisticNode] = []
     executor = None
@@ -422,6 +645,11 @@ def run_node(node_classes: Sequence[type[BallisticNode]] | type[BallisticNode],
             rclpy.logging.get_logger(cls.NODE_NAME).error(str(err))
             code = EXIT_CONFIG
             return code
+        except Exception as err:  # noqa: BLE001 - a bug at start: say so, with the traceback, and exit 1
+            rclpy.logging.get_logger(cls.NODE_NAME).error(
+                f'failed to start: {type(err).__name__}: {err}\n' + traceback.format_exc().rstrip())
+            code = EXIT_FAULT
+            return code
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)
@@ -432,8 +660,20 @@ def run_node(node_classes: Sequence[type[BallisticNode]] | type[BallisticNode],
             now = time.monotonic()
             for node in nodes:
                 node.poll(now)
+            failed = next((node for node in nodes if node.failure is not None), None)
+            if failed is not None and failed.failure is not None:
+                code = failed.failure.code
+                _await_acks(failed)
+                break
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception as err:  # noqa: BLE001 - escaped the executor itself (not one of the nodes' callbacks)
+        code = EXIT_FAULT
+        if nodes:
+            nodes[0].fail(err, 'the executor')
+            _await_acks(nodes[0])
+        else:
+            rclpy.logging.get_logger(name).error(f'{type(err).__name__}: {err}\n{traceback.format_exc()}')
     finally:
         if exit_process:
             # Teardown can block (rclpy's destroy_when_not_in_use, seen about once in 10 shutdowns under
@@ -442,11 +682,9 @@ def run_node(node_classes: Sequence[type[BallisticNode]] | type[BallisticNode],
             worker.start()
             worker.join(TEARDOWN_S)
             if worker.is_alive():
-                print(f'{classes[0].NODE_NAME}: DDS teardown did not finish within {TEARDOWN_S:g} s; exiting '
-                      'anyway', file=sys.stderr)
-            sys.stdout.flush()
-            sys.stderr.flush()
-            os._exit(code)
+                print(f'{name}: DDS teardown did not finish within {TEARDOWN_S:g} s; exiting anyway',
+                      file=sys.stderr)
+            _end(code, exit_process)
         _teardown(executor, nodes, None)
     return code
 

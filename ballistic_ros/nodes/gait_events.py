@@ -26,13 +26,13 @@ from __future__ import annotations
 
 import sys
 import time
-import traceback
 from typing import Any, Callable
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, WrenchStamped
 
 from ballistic_ros import wire
+from ballistic_ros.core.errors import InputError
 from ballistic_ros.core.pipeline import make_event_stage
 from ballistic_ros.core.records import GaitEvent, QualityIssue
 from ballistic_ros.core.stream_merge import StampMerge
@@ -71,15 +71,16 @@ class GaitEventsNode(BallisticNode):
         stamp, _seg_com, joints = wire.decode_frame_positions(raw)
         self._feed(self.merge.push(LANDMARKS, stamp, joints, time.monotonic()))
 
-    def poll(self, now: float | None = None) -> None:
-        """The watchdog, and the samples that waited for a topic that has gone quiet."""
-        now = time.monotonic() if now is None else now
-        super().poll(now)
+    def _poll(self, now: float) -> None:
+        """The watchdogs, and the samples that waited for a topic that has gone quiet."""
+        super()._poll(now)
         if self.merge.buffered:
             self._feed(self.merge.poll(now))
 
     def _feed(self, items: list[tuple[str, int, Any]]) -> None:
-        """Merged samples into the stage, in the merge's order."""
+        """Merged samples into the stage, in the merge's order. A sample the stage finds malformed
+        (InputError) is reported and dropped, the others released with it still go in; anything else is a
+        fault (it propagates: the node stops, see nodes/common.py)."""
         stage = self.events_stage
         for stream, stamp, value in items:
             try:
@@ -87,11 +88,9 @@ class GaitEventsNode(BallisticNode):
                     self._emit(*stage.add_landmarks(stamp, value))
                 else:
                     self._emit(*stage.add_load(stream, stamp, value))
-            except Exception as err:  # one bad sample must not lose the others released with it
-                self.get_logger().error(f'{stream}: {type(err).__name__}: {err}\n{traceback.format_exc()}')
-                self.report(f'stage:{stream}', f'sample of {stream} at {stamp / 1e9:.3f} s could not be '
-                                               f'processed ({type(err).__name__}: {err}); dropped',
-                            level='ERROR', stamp_ns=stamp)
+            except InputError as err:
+                self.report(f'stage:{stream}', f'sample of {stream} at {stamp / 1e9:.3f} s is malformed '
+                                               f'({err}); dropped', stamp_ns=stamp, topic=stream)
 
     def on_reference(self, raw: bytes) -> None:
         self._emit(*self.events_stage.add_reference(wire.decode_event(raw)))
