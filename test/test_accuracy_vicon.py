@@ -195,7 +195,7 @@ def test_whole_path_import_convert_steps(trials: dict[str, dict[str, Any]], tmp_
         assert [s.toe_off_ns for s in steps] == [e.stamp_ns for e in want], name
         assert all(s.holds and 3.0 <= s.omega <= 3.7 for s in steps), name
         approx = "; HAT approximated" if name.startswith("PiG_Motion3") else ""
-        assert all(s.quality == ("hat approximated" if approx else "") for s in steps)
+        assert all(("hat_approximated" in s.flags.split(";")) == approx for s in steps)
         print(f"{name}: {len(steps)} steps (every annotated toe-off with a preceding double support), "
               f"omega {min(s.omega for s in steps):.2f}-{max(s.omega for s in steps):.2f} 1/s, energy "
               f"{min(s.energy for s in steps):.2f}-{max(s.energy for s in steps):.2f} J/kg, all hold{approx}")
@@ -337,7 +337,7 @@ def test_lower_body_hat_approximation_against_vicon(tmp_path: Path, name: str) -
     print(f"\n{name} with plug_in_gait_lower: COM offset ({offset[0] * 1000:+.1f}, {offset[1] * 1000:+.1f}) mm, "
           f"RMS after offset {detrended * 1000:.1f} mm, raw {raw * 1000:.1f} mm, velocity RMS {vel:.3f} m/s; "
           f"steps max |d x| {dx * 1000:.0f} mm, |d E| {de:.3f} J/kg, |d omega| {dw:.3f} 1/s")
-    assert all(s.quality == "hat approximated" for s in ours.steps)
+    assert all("hat_approximated" in s.flags.split(";") for s in ours.steps)
     assert detrended <= 0.015 and raw <= 0.060 and vel <= 0.12
     # omega: the de Leva HAT COM (0.641 of hip -> shoulder) sits higher than Plug-in Gait's, and the
     # approximated HAT adds its own height error; 0.08 1/s moves the energy by at most omega x^2 d omega

@@ -200,7 +200,7 @@ def test_derived_bag_has_every_output_topic(converted: dict[Any, Any], direction
         assert parse_time_ns(values['toe_off_time']) == log_ns
         steps.append([values[k] for k in convert.STEPS_HEADER])
     assert steps == rows[1:]
-    fails = sum(1 for r in rows[1:] if r[-1] == 'false')
+    fails = sum(1 for r in rows[1:] if r[convert.STEPS_HEADER.index('holds')] == 'false')
     warned = [wire.decode_diagnostics(raw)[0] for _, raw in msgs.get('/ballistic/warnings', [])]
     assert sum(1 for w in warned if w[1] == 'ballistic_ros/step') == fails
     events = [wire.decode_event(raw) for _, raw in msgs['/ballistic/gait_events']]
@@ -223,7 +223,8 @@ def _step_fields(row: list[str]) -> dict[str, Any]:
     return {'step': int(v['step']), 'side': v['side'], 'stance': v['stance'],
             'toe_off_ns': parse_time_ns(v['toe_off_time']), 'com_x': float(v['com_x']),
             'com_xdot': float(v['com_xdot']), 'omega': float(v['omega']), 'energy': float(v['energy']),
-            'margin': float(v['margin']), 'holds': v['holds'] == 'true'}
+            'margin': float(v['margin']), 'holds': v['holds'] == 'true', 'energy_sd': float(v['energy_sd']),
+            'p_holds': float(v['p_holds']), 'verdict': v['verdict'], 'flags': v['flags']}
 
 
 def test_phase_portrait_is_a_png(converted: dict[Any, Any]) -> None:
@@ -335,7 +336,7 @@ def test_several_bags_one_bad(tmp_path: Path) -> None:
         steps = _rows(out / name / 'steps.csv')[1:]
         assert s['status'] == 'ok' and s['error'] == ''
         assert int(s['steps']) == len(steps) >= 4
-        assert int(s['violations']) == sum(1 for r in steps if r[-1] == 'false')
+        assert int(s['violations']) == sum(1 for r in steps if r[convert.STEPS_HEADER.index('holds')] == 'false')
         energies = np.array([float(r[7]) for r in steps])
         assert float(s['energy_mean']) == pytest.approx(energies.mean(), abs=1e-8)
         assert float(s['energy_sd']) == pytest.approx(energies.std(ddof=1), abs=1e-8)

@@ -94,10 +94,10 @@ def test_a_treadmill_walk_gives_the_overground_verdicts(gait: SyntheticGait, bel
     for key, s in tread.items():
         assert abs(s.energy - over[key].energy) <= 0.01, (s, over[key])
         assert s.holds == over[key].holds
-    assert not any(s.quality for s in tread.values())
+    assert not any(s.flags for s in tread.values())
     # without the belt speed the lab COM velocity is no ground velocity: every step says so
     cfg = load_config(overrides=gait.params)
     result = run_pipeline(cfg, gait.marker_stamps_ns, on_belt, gait.load_items)
-    assert result.steps and all("stance foot moving backwards" in s.quality for s in result.steps)
+    assert result.steps and all("stance_foot_backwards" in s.flags for s in result.steps)
     assert any("treadmill_belt_speed_mps" in i.message for i in result.issues)
-    assert not any("moving backwards" in s.quality for s in over.values())
+    assert not any("stance_foot_backwards" in s.flags for s in over.values())

@@ -116,12 +116,15 @@ class Step:
     energy: float         # J/kg, orbital energy 0.5*xdot^2 - 0.5*omega^2*x^2
     margin: float         # m, capture margin x + xdot/omega
     holds: bool           # xdot > -omega*x
+    energy_sd: float = float("nan")   # J/kg, standard uncertainty of energy (core/uncertainty.py)
+    p_holds: float = float("nan")     # probability that the condition holds, given that uncertainty
+    verdict: str = "uncertain"        # holds | fails | uncertain (core/uncertainty.verdict)
+    flags: str = ""                   # ';'-joined names of what qualifies the verdict (STEP_FLAGS)
     heading_deg: float = 0.0  # progression heading used (degrees from +x towards +y)
     heel_contact_ns: int = 0  # stance foot's heel contact opening the double support
-    quality: str = ""         # '' or a ';'-joined list of data-quality notes
 
     def values(self) -> dict[str, str]:
-        """The KeyValue pairs of the contract, as decimal strings, in contract order."""
+        """The KeyValue pairs of the contract (v2), as decimal strings, in contract order."""
         return {
             "step": str(self.step),
             "side": self.side,
@@ -133,10 +136,17 @@ class Step:
             "energy": format_value(self.energy),
             "margin": format_value(self.margin),
             "holds": "true" if self.holds else "false",
+            "energy_sd": format_value(self.energy_sd),
+            "p_holds": format_value(self.p_holds),
+            "verdict": self.verdict,
+            "flags": self.flags,
         }
 
     def sentence(self) -> str:
         """One human sentence for DiagnosticStatus.message."""
+        if self.verdict == "uncertain":
+            return (f"Step {self.step} ({self.side} toe-off): uncertain, energy {self.energy:+.3f} "
+                    f"+/- {self.energy_sd:.3f} J/kg, P(holds) = {self.p_holds:.2f}: the data cannot tell.")
         if self.holds:
             return (f"Step {self.step} ({self.side} toe-off): condition holds, "
                     f"energy {self.energy:+.3f} J/kg, capture margin {self.margin:+.3f} m.")

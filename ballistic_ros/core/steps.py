@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import pendulum
+from . import pendulum, uncertainty
 from .config import Config
 from .errors import ConfigError
 from .progression import direction_of, heading_of, parse_heading, unit_vector
@@ -38,7 +38,8 @@ _HISTORY_START = 1024
 #: Columns of a COM history row: COM - left ankle, its velocity, COM - right ankle, its velocity, lab COM
 #: velocity (3 each).
 _REL_L, _VEL_L, _REL_R, _VEL_R, _LAB_VEL = (slice(i, i + 3) for i in range(0, 15, 3))
-_COLUMNS = 15
+_INTERPOLATED = 15   # 1.0 where the sample lies in a bridged marker gap
+_COLUMNS = 16
 _OMEGA_MODES = ("step", "subject")
 #: A stance ankle moving backwards faster than this over the double support (m/s, relative to the ground
 #: as configured) is not a foot on the ground: a treadmill whose belt speed is not set (the belt carries
@@ -72,6 +73,7 @@ class _Pending:
     heel_contact_ns: int
     toe_off_source: str = "load"       # GaitEvent.source of the toe-off (its timing uncertainty)
     heel_contact_source: str = "load"  # ... and of the stance foot's heel contact
+    flags: tuple[str, ...] = ()        # what qualifies the double support (Step.flags names)
 
 
 class StepChecker:
@@ -133,6 +135,7 @@ class StepChecker:
         row[_REL_R] = s.rel_right
         row[_VEL_R] = s.rel_right_vel
         row[_LAB_VEL] = s.lab_vel
+        row[_INTERPOLATED] = 1.0 if s.interpolated else 0.0
         self._hi = hi + 1
         if self._oldest is None:
             self._oldest = stamp
@@ -245,14 +248,16 @@ class StepChecker:
         ta, tb = stamps[a], stamps[hi]
         frac = 0.0 if tb == ta else (p.toe_off_ns - ta) / (tb - ta)
         rel_t = rel[a] + frac * (rel[hi] - rel[a])
+        vel_t = vel[a] + frac * (vel[hi] - vel[a])
         lab_vel_t = lab_vel[a] + frac * (lab_vel[hi] - lab_vel[a])
         x = float(rel_t[:2] @ e)
         xdot = float(lab_vel_t[:2] @ e) + self._belt_speed
-        quality = [f"{s} approximated" for s in self.cfg.markers.approximations]
+        flags = [f"{s}_approximated" for s in self.cfg.markers.approximations]
+        flags += list(p.flags)
         ankle_speed = float((lab_vel[lo:hi + 1, :2] - vel[lo:hi + 1, :2]).mean(axis=0) @ e) + self._belt_speed
         backwards = ankle_speed < -_BACKWARD_FOOT_MPS
         if backwards:
-            quality.append("stance foot moving backwards")
+            flags.append("stance_foot_backwards")
         if backwards and not self._backwards_open:  # once per episode of such steps
             issues.append(QualityIssue(p.toe_off_ns, self.node, "WARN",
                                        f"{when}: the {p.stance} (stance) ankle moved backwards at "
@@ -268,11 +273,27 @@ class StepChecker:
         self._omega_n += 1
         if self._omega_mode == "subject":
             omega = self._omega_sum / self._omega_n
+        if np.any(rows[lo:hi + 1, _INTERPOLATED] > 0):
+            flags.append("interpolated_com")
+        for source in sorted({p.toe_off_source, p.heel_contact_source} - {"load"}):
+            flags.append(f"{source}_events")
+        if not (x < 0.0 < xdot):
+            flags.append("outside_domain")
+        # event timing: the state moves along its trajectory, d/dt x = (COM - ankle) velocity . e, d/dt xdot =
+        # the COM acceleration . e (the filtered velocity's slope across the toe-off)
+        dt = (tb - ta) / NS_PER_S
+        xddot = float((lab_vel[hi, :2] - lab_vel[a, :2]) @ e) / dt if dt > 0 else 0.0
+        timing_sd = uncertainty.TIMING_SD_S.get(p.toe_off_source, uncertainty.TIMING_SD_S["kinematic"])
+        perturbations = [uncertainty.Perturbation("timing", float(vel_t[:2] @ e) * timing_sd,
+                                                  xddot * timing_sd, 0.0)]
+        unc = uncertainty.propagate(x, xdot, omega, perturbations)
+        margin = float(pendulum.capture_margin(x, xdot, omega))
+        p_holds = uncertainty.probability_holds(margin, unc.margin_sd)
         self.step_count += 1
         return Step(
             step=self.step_count, side=p.side, stance=p.stance, toe_off_ns=p.toe_off_ns,
             com_x=x, com_xdot=xdot, omega=omega,
-            energy=float(pendulum.orbital_energy(x, xdot, omega)),
-            margin=float(pendulum.capture_margin(x, xdot, omega)),
+            energy=float(pendulum.orbital_energy(x, xdot, omega)), margin=margin,
             holds=bool(pendulum.condition_holds(x, xdot, omega)),
-            heading_deg=heading_of(e), heel_contact_ns=p.heel_contact_ns, quality=";".join(quality))
+            energy_sd=unc.energy_sd, p_holds=p_holds, verdict=uncertainty.verdict(p_holds),
+            flags=";".join(flags), heading_deg=heading_of(e), heel_contact_ns=p.heel_contact_ns)
