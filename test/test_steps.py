@@ -217,3 +217,38 @@ def test_omega_mode_subject_changes_the_energy_by_the_omega_difference_alone() -
         assert b.energy - a.energy == pytest.approx(-0.5 * (b.omega ** 2 - a.omega ** 2) * a.com_x ** 2, abs=1e-12)
     with pytest.raises(Exception, match="omega_mode"):
         StepChecker(_cfg(omega_mode="trial"))
+
+
+def test_timing_uncertainty_is_de_dt_times_the_event_sd() -> None:
+    """A COM moving at constant velocity (no pendulum): dE/dt = xdot (xddot - omega^2 x) = -omega^2 x xdot,
+    so the timing part of energy_sd is |omega^2 x xdot| x SD(toe-off time) of the event's source."""
+    from ballistic_ros.core.uncertainty import TIMING_SD_S
+    t = np.arange(1.0, 3.0, 1 / FS)
+    t_to = 2.0
+    x = -0.12 + 0.5 * (t - t_to)
+    samples = _samples(t, x, np.full_like(t, 0.5), "right", np.array([1.0, 0.0]))
+    for source in ("load", "kinematic", "reference"):
+        events = [GaitEvent(int(1.8 * NS_PER_S), "right", "heel_contact"),
+                  GaitEvent(int(t_to * NS_PER_S), "left", "toe_off", source)]
+        steps, _ = _run(StepChecker(_cfg()), samples, events)
+        s = steps[0]
+        assert s.energy_sd == pytest.approx(s.omega ** 2 * 0.12 * 0.5 * TIMING_SD_S[source], rel=1e-6)
+        assert (f"{source}_events" in s.flags.split(";")) == (source != "load")
+
+
+def test_flags_name_what_qualifies_a_step() -> None:
+    t = np.arange(1.0, 3.0, 1 / FS)
+    events = [GaitEvent(int(1.8 * NS_PER_S), "right", "heel_contact"), GaitEvent(2 * NS_PER_S, "left", "toe_off")]
+    ahead = _samples(t, np.full_like(t, 0.05), np.full_like(t, 0.5), "right", np.array([1.0, 0.0]))
+    s, = _run(StepChecker(_cfg()), ahead, events)[0]
+    assert "outside_domain" in s.flags.split(";")  # x >= 0 at the toe-off: the condition says nothing
+    normal = _samples(t, np.full_like(t, -0.1), np.full_like(t, 0.5), "right", np.array([1.0, 0.0]))
+    s, = _run(StepChecker(_cfg()), normal, events)[0]
+    assert s.flags == ""
+    bridged = [ComSample(c.stamp_ns, c.lab, c.lab_vel, c.rel_left, c.rel_left_vel, c.rel_right, c.rel_right_vel,
+                         interpolated=1.9 < c.stamp_ns / NS_PER_S < 1.95) for c in normal]
+    s, = _run(StepChecker(_cfg()), bridged, events)[0]
+    assert s.flags == "interpolated_com"
+    lower = _cfg(marker_set="plug_in_gait_lower")
+    s, = _run(StepChecker(lower), normal, events)[0]
+    assert s.flags == "hat_approximated"
