@@ -4,6 +4,14 @@ Per frame the whole-body COM and both ankle joint centres (9 channels) go throug
 filler (short gaps interpolated once closed, flagged) and the fixed-lag zero-phase FIR of
 the study (10 Hz low-pass); velocities are derivatives of the filtered positions. Output
 samples come ``lag`` after their frame, carrying that frame's capture stamp.
+
+Frames that never arrived: up to ``gaps.max_interpolate_s`` of them are slots of the gap
+(one sample each, bridged once the gap closes). A longer stretch without frames (a dropout,
+a paused source, a clock that stepped forward) is a *frame gap*: it costs the same whatever
+its length. The filter is ended there as at the end of input (the samples still in its lag
+come out NaN, their windows reach into the gap), one WARN names the gap (from, to, length),
+and the filter starts again at the next frame, whose first ``lag`` samples are NaN (window
+not yet full) as at the start. No sample is made for the frames in between.
 """
 from __future__ import annotations
 
@@ -12,7 +20,7 @@ from typing import Deque, Sequence
 
 import numpy as np
 
-from .config import Config
+from .config import Config, check_marker_rate
 from .filtering import FixedLagFilter, GapFiller, LowpassDesign
 from .records import JOINT_NAMES, NS_PER_S, ComSample, GaitEvent, QualityIssue, SegmentFrame
 from .segments import segment_masses
@@ -61,6 +69,7 @@ class ComEstimator:
         self._t0: int | None = None
         self._last_index = -1
         self._last_stamp: int | None = None
+        self._slot_stamp = 0               # stamp of the newest frame that filled a slot
         self._started = False
         self._meta: Deque[tuple[int, bool]] = deque()  # (stamp, interpolated) of samples in the filter lag
         self._valid_out = False
@@ -70,6 +79,8 @@ class ComEstimator:
             self._start(self._fs)
 
     def _start(self, fs: float) -> None:
+        # the rate-dependent parameter checks, the same as resolve() makes for a set marker_rate_hz
+        check_marker_rate(fs, self.cfg.cutoff_hz, self.cfg.lag_s, detected=not self.cfg.marker_rate_hz)
         self._fs = fs
         self.design = LowpassDesign(fs, self.cfg.cutoff_hz, self.cfg.lag_s)
         self._dt_ns = NS_PER_S / fs
@@ -158,25 +169,56 @@ class ComEstimator:
                 self._start(1.0 / dt)
                 buffered, self._startup = self._startup, []
                 for s, row in buffered:
-                    self._push(s, row, t)
+                    self._push(s, row, t, out)
                 continue
-            self._push(stamp, x[t], t)
+            self._push(stamp, x[t], t, out)
         self._finish(out)
         return out
 
-    def _push(self, stamp: int, row: np.ndarray, frame: int) -> None:
-        """Slot logic (dropped frames become NaN slots, jitter onto a filled slot is dropped), then the
-        gap filler; ``frame``: the batch frame whose input this is."""
+    def _push(self, stamp: int, row: np.ndarray, frame: int,
+              out: list[tuple[list[ComSample], list[QualityIssue]]]) -> None:
+        """Slot logic (dropped frames become NaN slots, a longer stretch without frames a frame gap,
+        jitter onto a filled slot is dropped), then the gap filler; ``frame``: the batch frame whose
+        input this is, ``out``: the batch's output (a frame gap emits into it)."""
         if self._t0 is None:
             self._t0 = stamp
         dt_ns = self._dt_ns
         index = int(round((stamp - self._t0) / dt_ns))
         if index <= self._last_index:
             return  # jitter onto an already-filled slot: keep the first
-        for missing in range(self._last_index + 1, index):  # dropped frames -> gaps
+        if index - self._last_index - 1 > self._gaps.max_gap_samples:   # longer than any bridge
+            self._frame_gap(stamp, frame, out)
+            index = 0
+        for missing in range(self._last_index + 1, index):  # dropped frames -> gaps (bounded above)
             self._fill(self._t0 + int(round(missing * dt_ns)), _NAN9, frame)
         self._last_index = index
+        self._slot_stamp = stamp
         self._fill(stamp, row, frame)
+
+    def _frame_gap(self, stamp: int, frame: int,
+                   out: list[tuple[list[ComSample], list[QualityIssue]]]) -> None:
+        """No frames since the last slot, for longer than the gap limit (see the module docstring): end
+        the filter (its owed samples NaN, into frame ``frame``'s output with one WARN) and restart it at
+        ``stamp``. The rate and the COM-invalid reporting state carry over."""
+        last = self._slot_stamp
+        for value, interpolated in self._gaps.flush():     # an open marker gap cannot close now: NaN
+            self._release(self._held.popleft(), value, interpolated, frame)
+        self._finish(out)
+        issues = _entry(out, frame)[1]
+        issues.append(QualityIssue(
+            stamp, self.node, "WARN",
+            f"no marker frames between {last / NS_PER_S:.3f} s and {stamp / NS_PER_S:.3f} s "
+            f"({(stamp - last) / NS_PER_S:.3f} s, longer than gaps.max_interpolate_s "
+            f"{self.cfg.max_interpolate_s:g} s: a dropout or a clock jump): no COM in between, "
+            f"COM filter restarted", key="frame_gap",
+            values={"from": str(last), "to": str(stamp)}))
+        self._reported_invalid = True     # the warning above stands for the NaN samples around the gap
+        owed = self._filter.flush()       # the outputs still owed: NaN (their windows reach into the gap)
+        if owed:
+            nan = np.full((len(owed), 9), np.nan)
+            self._emit(nan, nan.copy(), [frame] * len(owed), out)
+        self._t0 = stamp
+        self._last_index = -1
 
     def _fill(self, stamp: int, row: np.ndarray, frame: int) -> None:
         self._held.append(stamp)
@@ -235,19 +277,18 @@ class ComEstimator:
     def flush(self) -> tuple[list[ComSample], list[QualityIssue]]:
         """End of input: release held and lagging samples (incomplete windows are NaN)."""
         issues: list[QualityIssue] = []
-        out: list[ComSample] = []
+        box: list[tuple[list[ComSample], list[QualityIssue]]] = [([], issues)]
         if not self._started and self._startup:
             stamps = np.array([s for s, _ in self._startup])
             if len(stamps) >= 2:
                 self._start(NS_PER_S / float(np.median(np.diff(stamps))))
                 for stamp, xs in self._startup:
-                    self._push(stamp, xs, 0)
+                    self._push(stamp, xs, 0, box)
             self._startup = []
         if not self._started:
-            return out, issues
+            return box[0][0], issues
         for value, interpolated in self._gaps.flush():   # held rows: NaN (no right neighbour)
             self._release(self._held.popleft(), value, interpolated, 0)
-        box: list[tuple[list[ComSample], list[QualityIssue]]] = [([], issues)]
         self._finish(box)
         out = box[0][0]
         owed = self._filter.flush()          # the outputs still owed: NaN (incomplete windows)
@@ -285,13 +326,23 @@ class StanceTracker:
     of the most recent heel contact) and the COM along progression relative to its ankle.
 
     Progression comes from the parameter, or from a 1 s running mean of the horizontal
-    velocity of COM minus stance ankle (works on treadmills, where the lab COM is still)."""
+    velocity of COM minus stance ankle (works on treadmills, where the lab COM is still).
+
+    After a gap in the COM samples longer than max(gaps.max_interpolate_s, 1/filter.cutoff_hz) (a
+    frame gap of the ComEstimator: a dropout or a clock jump; measured from the newest sample labelled
+    so far, so the samples after stamps went back are no gap) the tracker starts again: the heel
+    contacts up to the gap and the running mean are forgotten, so the stance is unknown until the next
+    heel contact (one that falls inside the gap still counts). Why that bound: the estimator makes a
+    sample for every frame period of one stream, so its consecutive samples are less than two periods
+    apart (jittered stamps), which is less than 1/cutoff_hz (the cut-off is below the Nyquist
+    frequency); across a frame gap they are more than max_interpolate_s apart."""
 
     #: Time constant (s) of the running velocity mean used for the display axis.
     AXIS_TIME_CONSTANT_S = 1.0
 
     def __init__(self, cfg: Config) -> None:
         self.fixed_axis = cfg.progression_axis
+        self._gap_ns = int(round(max(cfg.max_interpolate_s, 1.0 / cfg.cutoff_hz) * NS_PER_S))
         self.reset()
 
     def reset(self) -> None:
@@ -299,6 +350,14 @@ class StanceTracker:
         self._vx = 0.0   # running mean of the horizontal velocity (x, y), m/s
         self._vy = 0.0
         self._last: int | None = None
+        self._newest: int | None = None     # newest stamp labelled so far (gap detection)
+
+    def _restart_after(self, before_ns: int) -> None:
+        """A COM gap after the sample at before_ns: forget the contacts up to it and the running mean."""
+        while self._contacts and self._contacts[0][0] <= before_ns:
+            self._contacts.popleft()
+        self._vx = self._vy = 0.0
+        self._last = None
 
     def add_event(self, event: GaitEvent) -> None:
         """Heel contacts change the stance foot from their own time on."""
@@ -322,6 +381,11 @@ class StanceTracker:
         ``v[:2] @ e`` as ``(0 + v0 e0) + v1 e1`` with e a signed unit axis: exact products), so the
         values are those of the array expressions to the bit."""
         stamp = s.stamp_ns
+        newest = self._newest
+        if newest is None or stamp > newest:
+            if newest is not None and stamp - newest > self._gap_ns:
+                self._restart_after(newest)
+            self._newest = stamp
         stance = None
         for t, foot in reversed(self._contacts):
             if t <= stamp:
