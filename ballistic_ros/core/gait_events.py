@@ -172,6 +172,8 @@ class GaitEventStage:
         stamp = int(stamp_ns)
         last = self._topic_last.get(topic)
         issues = [] if last is None or stamp >= last else self._check_backwards(last, stamp, f"load topic {topic}")
+        if not issues and self._loads_clock:
+            issues = self._check_jump(stamp, f"load topic {topic}")
         new, more = self.load.add(topic, stamp, fz)
         if more:
             issues += more
@@ -196,7 +198,9 @@ class GaitEventStage:
         i = 0
         while i < n:
             end = self._forward_end(topic, stamps, finite, i, ordered)
-            if end == i:   # stamp i goes back: the per-sample code (resets the stage)
+            if self._loads_clock:
+                end = min(end, self._jump_end(stamps, i))
+            if end == i:   # stamp i goes back or jumps ahead: the per-sample code (resets the stage)
                 out, more = self.add_load(topic, int(stamps[i]), float(values[i]))
                 events += out
                 issues += more
@@ -211,6 +215,8 @@ class GaitEventStage:
         """One landmark frame (capture stamp ns, joints (10, 3) in records.JOINT_NAMES order); ``prepared``:
         the frame's row of ``KinematicEventDetector.prepare`` when the caller made it in bulk."""
         issues = self._check_backwards(self._landmark_last, int(stamp_ns), "landmarks")
+        if not issues and self._landmarks_clock:
+            issues = self._check_jump(int(stamp_ns), "landmarks")
         if prepared is None:
             events, more = self.kinematic.add(stamp_ns, joints)
         else:
@@ -243,6 +249,33 @@ class GaitEventStage:
         return [QualityIssue(stamp, NODE, "WARN",
                              f"{what} stamps went backwards from {format_time_ns(last)} s to "
                              f"{format_time_ns(stamp)} s: gait-event detection restarted", "backwards")]
+
+    # -- forward jumps (helper C, issue #11: clock jumps) ---------------------------------------------
+    def _check_jump(self, stamp: int, what: str) -> list[QualityIssue]:
+        """A stamp more than events.silence_s ahead of the newest input stamp (no input in between: a
+        clock that stepped forward, or every input stopped) resets the whole stage, as a stamp going
+        backwards does: no event is interpolated across the gap and nothing before it waits for after it."""
+        newest = self._newest
+        if newest is None or stamp - newest <= self.silence_ns:
+            return []
+        self.reset()
+        return [QualityIssue(stamp, NODE, "WARN",
+                             f"{what} stamps jumped forward from {format_time_ns(newest)} s to "
+                             f"{format_time_ns(stamp)} s ({(stamp - newest) / NS_PER_S:.3f} s without input, "
+                             f"longer than events.silence_s: a clock jump or an outage): gait-event detection "
+                             f"restarted", "jump", {"from": str(newest), "to": str(stamp)})]
+
+    def _jump_end(self, stamps: np.ndarray, i: int) -> int:
+        """First sample from i that _check_jump would reset the stage at (stamps of one load topic fed in
+        order, the newest input stamp moving with them), or len(stamps)."""
+        section = stamps[i:]
+        newest = self._newest
+        before = np.empty_like(section)
+        running = np.maximum.accumulate(section)
+        before[0] = section[0] if newest is None else newest
+        before[1:] = running[:-1] if newest is None else np.maximum(running[:-1], newest)
+        jumps = np.flatnonzero(section - before > self.silence_ns)
+        return i + int(jumps[0]) if len(jumps) else len(stamps)
 
     def _after_load(self, topic: str, stamp: int, finite: bool, new: list[GaitEvent],
                     issues: list[QualityIssue]) -> tuple[list[GaitEvent], list[QualityIssue]]:
