@@ -369,3 +369,46 @@ def test_load_batches_equal_samples_across_a_jump() -> None:
     assert got[0] == want[0] and len(want[0]) > 10
     assert [(i.key, i.message) for i in got[1]] == [(i.key, i.message) for i in want[1]]
     assert 'jump' in [i.key for i in want[1]]
+
+
+# ------------------------------------------------------------------------------- frames sent twice
+def test_every_marker_frame_sent_twice_is_one_warning(tmp_path: Path) -> None:
+    """bags/demo with every marker message written twice: one warning for the whole run (before the fix: one
+    per frame, 896), and the same COM rows, events and steps as the demo bag itself."""
+    if not (DEMO / 'metadata.yaml').is_file():
+        pytest.skip('bags/demo not present')
+    twice = _convert(_copy_demo(tmp_path / 'twice', _markers_twice), tmp_path / 'out')
+    once = _convert(DEMO, tmp_path / 'once')
+    quality = _rows(tmp_path / 'out' / 'quality.csv')
+    assert len([q for q in quality if 'repeated' in q['message']]) == 1, quality[:5]
+    assert len(quality) == len(_rows(tmp_path / 'once' / 'quality.csv')) + 1
+    for name in ('com.csv', 'events.csv', 'steps.csv'):
+        assert (tmp_path / 'out' / name).read_bytes() == (tmp_path / 'once' / name).read_bytes(), name
+    assert [s.values() for s in twice.steps] == [s.values() for s in once.steps]
+
+
+def _landmarks(n: int) -> list[tuple[int, np.ndarray]]:
+    """n landmark frames (stamp, joints (10, 3)) at 100 Hz from a synthetic walk."""
+    return [(f.stamp_ns, f.joints) for f in _frames(n)]
+
+
+def test_repeated_landmark_stamps_are_one_episode() -> None:
+    """The kinematic detector (where the warning comes from) fed every frame twice: one WARN; a repeat after
+    more than REPEAT_EPISODE_S of frames without one is a new episode, one within it is not."""
+    from ballistic_ros.core import kinematic_events
+    det = KinematicEventDetector()
+    issues: list[QualityIssue] = []
+    frames = _landmarks(600)                       # 6 s
+    for stamp, joints in frames[:300]:
+        for _ in range(2):
+            issues += det.add(stamp, joints)[1]
+    assert [i.key for i in issues] == ['kinematic:duplicate']
+    gap = int(kinematic_events.REPEAT_EPISODE_S * 100)   # frames of 10 ms without a repeat
+    within = 300 + gap // 2                        # 0.5 s after the last repeat: the same episode
+    clean_until = within + gap + 5                 # 1.05 s after that one: a new episode
+    for k, (stamp, joints) in enumerate(frames[300:], start=300):
+        issues += det.add(stamp, joints)[1]
+        if k in (within, clean_until):
+            issues += det.add(stamp, joints)[1]      # one repeat
+    assert [i.key for i in issues] == ['kinematic:duplicate'] * 2
+    assert issues[1].stamp_ns == frames[clean_until][0]

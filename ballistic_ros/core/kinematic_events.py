@@ -34,8 +34,9 @@ Documented choices
 - Output order and lag: events come out in stamp order; a frame at t confirms the candidate at
   t - window_s, so an event is emitted between window_s and 2 * window_s after its time (the latter
   for refined heel contacts). ``watermark_ns``: no event emitted later will have a stamp <= it.
-- Stamps: a repeated stamp drops the frame (WARN once per episode); a stamp going backwards resets
-  the detector (WARN). flush() confirms nothing (as the load detector: live nodes never see the end of
+- Stamps: a repeated stamp drops the frame (WARN once per episode; the episode ends after
+  ``REPEAT_EPISODE_S`` of frames without a repeat, so a source that sends every frame twice is one
+  warning, not one per frame); a stamp going backwards resets the detector (WARN). flush() confirms nothing (as the load detector: live nodes never see the end of
   a stream, so live and offline agree): held events are dropped and the detector resets.
 """
 from __future__ import annotations
@@ -51,6 +52,9 @@ from .errors import ConfigError, InputError
 from .records import JOINT_NAMES, NS_PER_S, EventKind, Foot, GaitEvent, QualityIssue
 
 NODE = "gait_events"
+#: A repeated-stamp episode ends after this long (data time) of frames without a repeat (helper C, issue
+#: #11): repeats every frame or every few frames are one episode; about one stride of clean frames.
+REPEAT_EPISODE_S = 1.0
 _HIP_L, _HIP_R = JOINT_NAMES.index("hip_l"), JOINT_NAMES.index("hip_r")
 _HEEL_L, _TOE_L = JOINT_NAMES.index("heel_l"), JOINT_NAMES.index("toe_l")
 _HEEL_R, _TOE_R = JOINT_NAMES.index("heel_r"), JOINT_NAMES.index("toe_r")
@@ -129,6 +133,7 @@ class KinematicEventDetector:
         self._held: list[tuple[int, int, GaitEvent]] = []  # heap (stamp, seq, event)
         self._seq = 0
         self._open: set[str] = set()
+        self._repeat_ns: int | None = None   # stamp of the newest repeated frame (its episode's end)
         #: No event emitted later will have a stamp <= watermark_ns (None: nothing known yet).
         self.watermark_ns: int | None = None
 
@@ -173,13 +178,15 @@ class KinematicEventDetector:
                                            f"{stamp / NS_PER_S:.3f} s: kinematic event detection restarted",
                                            "kinematic:backwards"))
             else:
+                self._repeat_ns = stamp
                 if "kinematic:duplicate" not in self._open:
                     self._open.add("kinematic:duplicate")
                     issues.append(QualityIssue(stamp, NODE, "WARN",
-                                               f"repeated landmark stamp {stamp / NS_PER_S:.3f} s: frame dropped",
+                                               f"repeated landmark stamp {stamp / NS_PER_S:.3f} s: frame dropped "
+                                               f"(and every repeat until {REPEAT_EPISODE_S:g} s without one)",
                                                "kinematic:duplicate"))
                 return [], issues
-        if self._open:
+        if self._open and self._repeat_ns is not None and stamp - self._repeat_ns > _ns(REPEAT_EPISODE_S):
             self._open.discard("kinematic:duplicate")
         self._last_ns = stamp
         if self._start_ns is None:
