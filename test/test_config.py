@@ -33,12 +33,16 @@ def test_missing_body_mass_is_refused_with_the_parameter_name() -> None:
         load_config()
 
 
-def test_node_sections_and_overrides_overlay(tmp_path: Path) -> None:
+def test_files_and_overrides_overlay_and_node_sections_are_refused(tmp_path: Path) -> None:
     p = tmp_path / "n.yaml"
-    p.write_text("/**:\n  ros__parameters:\n    body_mass_kg: 70.0\n    height_m: 1.8\n"
-                 "checker:\n  ros__parameters:\n    filter:\n      cutoff_hz: 6.0\n")
+    p.write_text("/**:\n  ros__parameters:\n    body_mass_kg: 70.0\n    height_m: 1.8\n    filter:\n"
+                 "      cutoff_hz: 6.0\n")
     cfg = load_config([p], overrides={"progression_axis": "-y"})
     assert cfg.cutoff_hz == 6.0 and cfg.body_mass_kg == 70.0 and cfg.progression_axis == "-y"
+    # a node section would configure one node live but every stage offline: refused (test_faults_config.py)
+    p.write_text(p.read_text() + "checker:\n  ros__parameters:\n    filter:\n      cutoff_hz: 6.0\n")
+    with pytest.raises(ConfigError, match="section 'checker' refused"):
+        load_config([p])
 
 
 @pytest.mark.parametrize("body, match", [
