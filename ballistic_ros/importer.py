@@ -56,9 +56,12 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import shutil
+import struct
 import sys
 import tempfile
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
@@ -86,6 +89,17 @@ WINDOW_MARGIN_S = 0.2     # loads written from this long before to this long aft
 OUTSIDE_TOL_M = 0.025     # heel marker allowed this far outside the plates (it sits behind the shoe)
 TOE_TIP_AHEAD_M = 0.05    # the toes reach this far beyond the toe marker (PiG TOE: 2nd metatarsal head)
 SHARED_FRACTION = 0.2     # other foot nearest the COP in more than this share of frames: shared plate
+# Plausibility bounds: a value beyond them is not a measurement but a corrupt file (random bytes
+# decode to floats up to 3.4e38).
+MAX_COORD_M = 50.0        # |marker coordinate|: far beyond any optical capture volume (a few to tens of m)
+MAX_FORCE_N = 20_000.0    # |plate force|: 20 body weights of a 100 kg subject (a jump landing peaks near 10)
+MAX_MOMENT_NM = MAX_FORCE_N * 1.0   # |plate moment|: that force 1 m from the sensor, beyond any plate's edge
+# C3D layout (c3d.org, "The C3D file format"): 512-byte blocks; byte 2 of the header is 0x50; byte 4 of
+# the parameter section names the processor (number format) that wrote the file.
+C3D_BLOCK = 512
+C3D_KEY = 0x50
+PROC_INTEL, PROC_DEC, PROC_MIPS = 84, 85, 86
+UINT16_FULL = 65535       # a 16-bit frame count at its limit: the real count is in a long-count parameter
 
 
 class ImportFailed(BallisticError):
@@ -104,6 +118,7 @@ class Plate:
     cop: np.ndarray            # (S, 3) centre of pressure, lab frame, m (NaN when unloaded)
     corners: np.ndarray        # (4, 3) lab frame, m
     flipped: bool = False
+    implausible: np.ndarray | None = None   # (S,) bool: samples of a corrupt file (force set NaN)
 
     @property
     def load(self) -> np.ndarray:
@@ -146,6 +161,9 @@ class Trial:
     height_m: float | None = None
     measurements: dict[str, float] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    implausible: np.ndarray | None = None         # (T, M) bool: samples that cannot be marker positions
+    damaged_rows: list[tuple[int, str]] = field(default_factory=list)   # TRC: (line, what is wrong)
+    truncated: tuple[int, int] | None = None      # (complete frames imported, frames declared)
 
     @property
     def stamps(self) -> np.ndarray:
@@ -178,6 +196,203 @@ def _length_scale(unit: str, what: str) -> float:
 
 def _seconds_ns(seconds: float) -> int:
     return int(round(seconds * NS_PER_S))
+
+
+# ------------------------------------------------------------------------------------------ integrity
+def check_truncation(source: Path, complete: int, declared: int, allow: bool,
+                     unit: str = "frames") -> tuple[int, int] | None:
+    """None when ``complete`` covers ``declared``; else (complete, declared) if ``allow``, else refuse.
+
+    A cut file is refused by default: its last steps are missing and a gait user would rather fetch an
+    intact copy; --allow-truncated imports the complete frames (never a partial one)."""
+    if complete >= declared:
+        return None
+    text = f"{source.name}: truncated: {complete} of {declared} {unit}"
+    if complete <= 0:
+        raise ImportFailed(f"{text}; nothing to import")
+    if not allow:
+        raise ImportFailed(f"{text} (pass --allow-truncated to import the {complete} complete {unit})")
+    return complete, declared
+
+
+def implausible_coordinates(xyz: np.ndarray) -> np.ndarray:
+    """(T, M) mask of samples of ``xyz`` (T, M, 3) m that cannot be marker positions: infinite, or beyond
+    MAX_COORD_M on an axis. NaN is a missing marker, not corruption (ezc3d writes gaps as NaN with a
+    valid residual)."""
+    with np.errstate(invalid="ignore"):
+        return np.asarray(((np.abs(xyz) > MAX_COORD_M) | np.isinf(xyz)).any(axis=-1))
+
+
+def implausible_wrench(wrench: np.ndarray) -> np.ndarray:
+    """(S,) mask of plate samples (S, 6) [N, N.m] that cannot be measurements: not finite, or beyond
+    MAX_FORCE_N / MAX_MOMENT_NM."""
+    with np.errstate(invalid="ignore"):
+        over = (np.abs(wrench[:, :3]) > MAX_FORCE_N).any(axis=1) | (np.abs(wrench[:, 3:6]) > MAX_MOMENT_NM).any(axis=1)
+    return np.asarray(over | ~np.isfinite(wrench).all(axis=1))
+
+
+def blank_implausible_frames(trial: Trial, names: Sequence[str]) -> np.ndarray:
+    """Set every marker of a frame holding an implausible sample of ``names`` (or a damaged TRC row) to
+    missing; returns those frame indices. The whole frame, not only the sample: corrupt bytes run on
+    into neighbouring values that can decode to plausible numbers."""
+    if trial.implausible is None:
+        return np.zeros(0, dtype=int)
+    cols = [i for i, n in enumerate(trial.labels) if n in set(names)]
+    frames = np.flatnonzero(trial.implausible[:, cols].any(axis=1)) if cols else np.zeros(0, dtype=int)
+    trial.markers[frames] = np.nan
+    return frames
+
+
+def implausible_frames_warning(trial: Trial, frames: np.ndarray) -> str:
+    """The warning for the frames ``blank_implausible_frames`` set missing (TRC: the damaged lines)."""
+    total = trial.markers.shape[0]
+    if trial.damaged_rows:
+        shown = "; ".join(f"line {line}: {why}" for line, why in trial.damaged_rows[:3])
+        more = f"; {len(trial.damaged_rows) - 3} more" if len(trial.damaged_rows) > 3 else ""
+        return (f"{len(frames)} of {total} TRC data rows damaged ({shown}{more}): all their markers are "
+                "sent as missing")
+    return (f"{len(frames)} of {total} marker frames hold implausible coordinates (not finite, or beyond "
+            f"{MAX_COORD_M:g} m: a corrupt file, or wrong POINT:UNITS?): all their markers are sent as missing")
+
+
+def reject_contacts_near_implausible(plates: Sequence[Plate], contacts: Sequence[Contact]) -> None:
+    """A contact with an implausible sample of its plate within its written window (WINDOW_MARGIN_S
+    around it, plus two samples for the interpolation) is not used, nor the same foot's contacts on
+    other plates at the same time (without it their sum is not the foot's whole load)."""
+    by_index = {p.index: p for p in plates}
+    tainted: list[Contact] = []
+    for c in contacts:
+        plate = by_index[c.plate]
+        if plate.implausible is None or not plate.implausible.any():
+            continue
+        pad = _seconds_ns(WINDOW_MARGIN_S + 2.0 / plate.rate_hz)
+        stamps = plate.stamps()
+        n = int(np.count_nonzero(plate.implausible & (stamps >= c.on_ns - pad) & (stamps <= c.off_ns + pad)))
+        if n:
+            c.usable = False
+            c.reason = "; ".join(filter(None, [c.reason, f"{n} implausible force samples (corrupt file)"]))
+            tainted.append(c)
+    for c in contacts:
+        partner = next((o for o in tainted if c.usable and o.foot == c.foot and o.plate != c.plate
+                        and o.on_ns <= c.off_ns and o.off_ns >= c.on_ns), None)
+        if partner is not None:
+            c.usable = False
+            c.reason = "; ".join(filter(None, [c.reason, f"{c.foot} foot also on plate {partner.plate + 1}, "
+                                                          "whose samples are implausible"]))
+
+
+# ------------------------------------------------------------------------------------------ C3D layout
+@dataclass(frozen=True)
+class C3dLayout:
+    """What a C3D file's own bytes declare: ezc3d rewrites POINT:FRAMES and the header frame range to the
+    frames it managed to read, so the declared count and the room the data have must come from here."""
+    declared_frames: int
+    data_offset: int           # byte where the frames start
+    frame_bytes: int           # bytes per frame (points and analog samples)
+    file_bytes: int
+
+    @property
+    def complete_frames(self) -> int:
+        """Frames whose every byte is in the file."""
+        if self.frame_bytes <= 0:
+            return self.declared_frames
+        return max(0, (self.file_bytes - self.data_offset) // self.frame_bytes)
+
+
+def _c3d_float(raw: bytes, proc: int) -> float:
+    """A 4-byte C3D float: IEEE little-endian (Intel), big-endian (MIPS), or DEC (16-bit halves swapped
+    and an exponent bias 2 higher than IEEE, hence / 4)."""
+    if proc == PROC_MIPS:
+        return float(struct.unpack(">f", raw)[0])
+    if proc == PROC_DEC:
+        return float(struct.unpack("<f", raw[2:4] + raw[0:2])[0]) / 4.0
+    return float(struct.unpack("<f", raw)[0])
+
+
+def c3d_raw_parameters(data: bytes, start: int, proc: int) -> dict[tuple[str, str], list[float]]:
+    """The numeric parameters of the parameter section at byte ``start``: (GROUP, NAME) -> values
+    (16-bit integers unsigned). Stops quietly at the first record that does not fit the file."""
+    end = ">" if proc == PROC_MIPS else "<"
+    limit = min(len(data), start + max(1, data[start + 2]) * C3D_BLOCK) if start + 3 < len(data) else 0
+    groups: dict[int, str] = {}
+    found: list[tuple[int, str, list[float]]] = []
+    pos = start + 4
+    while pos + 2 <= limit:
+        size, gid = struct.unpack_from("bb", data, pos)
+        if size == 0:
+            break
+        name = data[pos + 2:pos + 2 + abs(size)].decode("ascii", "replace").strip().upper()
+        link = pos + 2 + abs(size)
+        if link + 2 > limit:
+            break
+        (step,) = struct.unpack_from(end + "H", data, link)
+        if gid < 0:
+            groups[-gid] = name
+        elif link + 4 <= limit:
+            kind, ndim = struct.unpack_from("bB", data, link + 2)
+            dims = data[link + 4:link + 4 + ndim]
+            count = int(np.prod(list(dims))) if ndim else 1
+            at = link + 4 + ndim
+            width = abs(kind)
+            if kind in (1, 2, 4) and at + count * width <= limit:
+                raw = [data[at + k * width:at + (k + 1) * width] for k in range(count)]
+                if kind == 1:
+                    values = [float(b[0]) for b in raw]
+                elif kind == 2:
+                    values = [float(struct.unpack(end + "H", b)[0]) for b in raw]
+                else:
+                    values = [_c3d_float(b, proc) for b in raw]
+                found.append((gid, name, values))
+        if step == 0:
+            break
+        pos = link + step
+    return {(groups.get(g, ""), n): v for g, n, v in found}
+
+
+def _declared_frames(params: Mapping[tuple[str, str], list[float]], first: int, last: int) -> int:
+    """POINT:FRAMES (c3d.org: the count to trust); at the 16-bit limit, POINT:LONG_FRAMES or
+    TRIAL:ACTUAL_START/END_FIELD (two 16-bit words each); without any, the header's frame range."""
+    frames = params.get(("POINT", "FRAMES"))
+    n = int(frames[0]) if frames and math.isfinite(frames[0]) and frames[0] > 0 else 0
+    if n == UINT16_FULL or n == 0:
+        long_frames = params.get(("POINT", "LONG_FRAMES"))
+        a, b = params.get(("TRIAL", "ACTUAL_START_FIELD")), params.get(("TRIAL", "ACTUAL_END_FIELD"))
+        if long_frames and math.isfinite(long_frames[0]) and long_frames[0] > 0:
+            n = int(long_frames[0])
+        elif a and b and len(a) >= 2 and len(b) >= 2:
+            n = int(b[0] + 65536 * b[1]) - int(a[0] + 65536 * a[1]) + 1
+    return n if n > 0 else max(0, last - first + 1)
+
+
+def c3d_layout(path: Path) -> C3dLayout | None:
+    """The declared frame count and data layout of a C3D file, or None when its first bytes are not a
+    C3D header and parameter-section start this can read (ezc3d then has the last word)."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(C3D_BLOCK)
+            if len(head) < C3D_BLOCK or head[1] != C3D_KEY or head[0] < 1:
+                return None
+            fh.seek((head[0] - 1) * C3D_BLOCK)
+            section = fh.read(4)
+            proc = section[3] if len(section) == 4 else 0
+            if proc not in (PROC_INTEL, PROC_DEC, PROC_MIPS):
+                return None
+            fh.seek((head[0] - 1) * C3D_BLOCK)
+            params_bytes = fh.read(max(1, section[2]) * C3D_BLOCK)
+            size = os.fstat(fh.fileno()).st_size
+    except OSError:
+        return None
+    end = ">" if proc == PROC_MIPS else "<"
+    points, analog_per_frame, first, last = struct.unpack_from(end + "4H", head, 2)
+    scale = _c3d_float(head[12:16], proc)
+    (data_block,) = struct.unpack_from(end + "H", head, 16)
+    params = c3d_raw_parameters(params_bytes, 0, proc)
+    start = params.get(("POINT", "DATA_START"))
+    if start and start[0] >= 1:
+        data_block = int(start[0])
+    word = 4 if scale < 0 else 2          # a negative scale factor marks float data (c3d.org)
+    return C3dLayout(_declared_frames(params, first, last), (max(1, data_block) - 1) * C3D_BLOCK,
+                     (4 * points + analog_per_frame) * word, size)
 
 
 # ------------------------------------------------------------------------------------------ C3D
@@ -303,7 +518,9 @@ def plate_wrench_to_lab(channels: np.ndarray, corners_m: np.ndarray, origin_m: n
 
 
 def _plates_from_c3d(c3d: Any, params: Mapping[str, Any], point_scale: float, y_up: bool,
-                     notes: list[str]) -> list[Plate]:
+                     notes: list[str], kept_fraction: float = 1.0) -> list[Plate]:
+    """The plates of FORCE_PLATFORM over the first ``kept_fraction`` of the analog samples (the complete
+    frames of a truncated file); implausible samples (corrupt file) are NaN and marked."""
     used = int(_first_number(_param(params, "FORCE_PLATFORM", "USED", 0)) or 0)
     if used <= 0:
         return []
@@ -313,6 +530,8 @@ def _plates_from_c3d(c3d: Any, params: Mapping[str, Any], point_scale: float, y_
     channels = np.asarray(_param(params, "FORCE_PLATFORM", "CHANNEL", []), dtype=int)
     analogs = np.asarray(c3d["data"]["analogs"], dtype=float)
     analogs = analogs.reshape(analogs.shape[-2], analogs.shape[-1]) if analogs.size else analogs
+    if analogs.ndim == 2 and kept_fraction < 1.0:
+        analogs = analogs[:, :int(round(analogs.shape[1] * kept_fraction))]
     units = _strings(_param(params, "ANALOG", "UNITS"))
     header = c3d["header"]["analogs"]
     rate = float(header.get("frame_rate") or 0.0)
@@ -347,21 +566,37 @@ def _plates_from_c3d(c3d: Any, params: Mapping[str, Any], point_scale: float, y_
         moment_scale = 1e-3 if unit.replace(".", "").replace(" ", "") in ("nmm", "n mm") else 1.0
         if y_up:
             cm = y_up_to_z_up(cm)
+        bad = implausible_wrench(np.column_stack([raw[:, :3], raw[:, 3:6] * moment_scale]))
+        if bad.size and bad.all():
+            notes.append(f"force plate {i + 1}: all {bad.size} samples implausible (not finite, |F| > "
+                         f"{MAX_FORCE_N / 1000:g} kN or |M| > {MAX_MOMENT_NM / 1000:g} kN m; a corrupt file?); ignored")
+            continue
+        raw = raw.copy()
+        raw[bad] = np.nan
         force, cop = plate_wrench_to_lab(raw, cm, om, moment_scale)
         flipped = False
         if force.size and np.nanmax(force[:, 2]) < -np.nanmin(force[:, 2]):
             force = -force
             flipped = True
-        plates.append(Plate(i, kind, rate, t0, force, cop, cm, flipped))
+        if bad.any():
+            notes.append(f"force plate {i + 1}: {int(bad.sum())} of {bad.size} samples implausible (not finite, "
+                         f"|F| > {MAX_FORCE_N / 1000:g} kN or |M| > {MAX_MOMENT_NM / 1000:g} kN m; a corrupt "
+                         f"file?): its contacts within {WINDOW_MARGIN_S:g} s of them are not used")
+        plates.append(Plate(i, kind, rate, t0, force, cop, cm, flipped, bad if bad.any() else None))
     return plates
 
 
-def read_c3d(path: Path) -> Trial:
-    """Markers, plates, events and subject data of a C3D file (ezc3d)."""
+def read_c3d(path: Path, allow_truncated: bool = False) -> Trial:
+    """Markers, plates, events and subject data of a C3D file (ezc3d). A file holding fewer complete
+    frames than it declares is refused, or with ``allow_truncated`` cut to its complete frames."""
     try:
         import ezc3d  # type: ignore[import-untyped]
     except ImportError as err:  # pragma: no cover - a dependency
         raise ImportFailed(f"reading C3D needs ezc3d (pip install ezc3d): {err}") from None
+    layout = c3d_layout(path)
+    if layout is not None and layout.file_bytes < layout.data_offset:
+        # cut inside the parameter section: refused before ezc3d, which can take seconds over such a file
+        check_truncation(path, 0, layout.declared_frames, allow_truncated)
     try:
         try:
             c3d = ezc3d.c3d(str(path), extract_forceplat_data=True)
@@ -374,7 +609,18 @@ def read_c3d(path: Path) -> Trial:
     labels = [_strip_prefix(s) for s in _strings(_param(params, "POINT", "LABELS"))]
     labels += [_strip_prefix(s) for s in _strings(_param(params, "POINT", "LABELS2"))]
     points = np.asarray(c3d["data"]["points"], dtype=float)  # (4, N, T)
-    if points.ndim != 3 or points.shape[1] == 0 or points.shape[2] == 0:
+    if points.ndim != 3 or points.shape[1] == 0:
+        raise ImportFailed(f"{path}: the C3D file holds no marker data")
+    n_read = points.shape[2]
+    truncated = None
+    if layout is not None:
+        complete = min(n_read, layout.complete_frames)
+        if complete < layout.declared_frames <= layout.complete_frames:
+            raise ImportFailed(f"{path.name}: the C3D reader returned {n_read} of the {layout.declared_frames} "
+                               "frames the file holds; not imported")
+        truncated = check_truncation(path, complete, layout.declared_frames, allow_truncated)
+        points = points[:, :, :complete]
+    if points.shape[2] == 0:
         raise ImportFailed(f"{path}: the C3D file holds no marker data")
     labels = labels[:points.shape[1]] + [f"point{i + 1}" for i in range(len(labels), points.shape[1])]
     unit = (_strings(_param(params, "POINT", "UNITS")) or ["mm"])[0]
@@ -382,8 +628,9 @@ def read_c3d(path: Path) -> Trial:
     xyz = np.transpose(points[:3], (2, 1, 0)) * scale  # (T, N, 3)
     residuals = c3d["data"].get("meta_points", {}).get("residuals") if isinstance(c3d["data"], Mapping) else None
     if residuals is not None:
-        res = np.asarray(residuals, dtype=float).reshape(points.shape[1], points.shape[2]).T
+        res = np.asarray(residuals, dtype=float).reshape(points.shape[1], n_read)[:, :points.shape[2]].T
         xyz[res < 0] = np.nan
+    implausible = implausible_coordinates(xyz)
     y_screen = (_strings(_param(params, "POINT", "Y_SCREEN")) or ["+Z"])[0].upper()
     y_up = y_screen in ("+Y", "Y")
     if y_up:
@@ -394,10 +641,10 @@ def read_c3d(path: Path) -> Trial:
         raise ImportFailed(f"{path}: POINT:RATE is {rate}, cannot time the frames")
     first = int(hdr["first_frame"])  # ezc3d: 0-based, so t = first / rate (Vicon's trial time)
     t0 = _seconds_ns(first / rate)
-    trial = Trial(path, labels, rate, t0, xyz)
+    trial = Trial(path, labels, rate, t0, xyz, implausible=implausible, truncated=truncated)
     t_lo, t_hi = first / rate, (first + xyz.shape[0] - 1) / rate
     trial.events, trial.events_ignored = _events_from_c3d(params, t_lo, t_hi)
-    trial.plates = _plates_from_c3d(c3d, params, scale, y_up, trial.notes)
+    trial.plates = _plates_from_c3d(c3d, params, scale, y_up, trial.notes, xyz.shape[0] / n_read)
     names = _strings(_param(params, "SUBJECTS", "NAMES"))
     trial.subject_id = names[0] if names and names[0] else path.stem
     mass = _first_number(_param(params, "PROCESSING", "Bodymass"))
@@ -420,12 +667,111 @@ def _float(text: str) -> float:
     return float(t)
 
 
-def read_trc(path: Path, grf: Path | None = None, up: str = "y") -> Trial:
-    """Markers of a TRC file (tab separated; empty fields = missing), plus per-foot loads from a MOT."""
+def trc_header_count(head: Mapping[str, str], key: str, path: Path) -> int | None:
+    """A count from the TRC header (NumFrames, NumMarkers): None when absent, refused when not a count."""
+    text = (head.get(key) or "").strip()
+    if not text:
+        return None
     try:
-        lines = path.read_text(errors="replace").splitlines()
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0 and value == int(value)):
+        raise ImportFailed(f"{path.name}: TRC header {key} is {text!r}, not a count")
+    return int(value)
+
+
+def trc_row_problem(fields: Sequence[str], width: int, usual: int | None = None) -> str | None:
+    """Why a TRC data row cannot be read column by column, or None. It needs ``width`` fields (Frame#,
+    Time, X Y Z per marker; a missing marker is empty fields, so a row may end in tabs), nothing but
+    empty fields beyond them, and as many fields as the ``usual`` row (when that has ``width``): a row
+    that lost a marker's columns but ends in spare tabs would otherwise pass with shifted markers."""
+    if len(fields) < width:
+        return f"{len(fields)} of {width} fields"
+    if any(f.strip() for f in fields[width:]):
+        return f"{len(fields)} fields, {width} expected"
+    if usual is not None and usual >= width and len(fields) != usual:
+        return f"{len(fields)} fields where the other rows have {usual}"
+    return None
+
+
+def _trc_values(fields: Sequence[str], columns: Sequence[int]) -> tuple[float, float, np.ndarray]:
+    """Frame#, Time and (M, 3) coordinates of a checked row (empty or NaN = missing; ValueError when
+    a value is not a number)."""
+    xyz = np.array([[_float(fields[c + k]) if c + k < len(fields) else math.nan for k in range(3)]
+                    for c in columns])
+    return _float(fields[0]), _float(fields[1]), xyz
+
+
+def last_row_cut(fields: int, width: int, terminated: bool, rows: int, declared: int | None) -> bool:
+    """Does a text file end inside its last data row? It does when that row has fewer than ``width``
+    fields, or when the file has fewer rows than it ``declared`` and no line break after the last one
+    (a cut right after a digit leaves a shorter number that still parses)."""
+    return fields < width or (not terminated and declared is not None and rows < declared)
+
+
+def _is_coordinate_header(line: str) -> bool:
+    """The X1 Y1 Z1 ... line under the marker names."""
+    cells = [c.strip() for c in line.split("\t") if c.strip()]
+    return bool(cells) and all(len(c) > 1 and c[0] in "XYZxyz" and c[1:].isdigit() for c in cells)
+
+
+def check_frame_numbers(path: Path, lines_frames: Sequence[tuple[int, float]]) -> None:
+    """Refuse rows missing, repeated or out of order: the Frame# column must step evenly, since the
+    frames are stamped first time + i / DataRate (a lost row would shift every later frame)."""
+    valid = [(k, line, f) for k, (line, f) in enumerate(lines_frames) if math.isfinite(f)]
+    if len(valid) < 2:
+        return
+    (k0, _, f0), (k1, line1, f1) = valid[0], valid[1]
+    step = (f1 - f0) / (k1 - k0)
+    if not (step > 0 and step == round(step)):
+        raise ImportFailed(f"{path.name}: line {line1}: Frame# {f1:g} after {f0:g} (frame numbers must increase "
+                           "evenly)")
+    for k, line, f in valid:
+        want = f0 + (k - k0) * step
+        if f != want:
+            raise ImportFailed(f"{path.name}: line {line}: Frame# {f:g} where {want:g} was expected (rows "
+                               "missing, repeated or out of order)")
+
+
+def _parse_trc_rows(rows: Sequence[tuple[int, list[str]]], columns: Sequence[int], width: int, scale: float
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[tuple[int, str]]]:
+    """(markers (T, M, 3) in file units, times (T,), Frame# (T,), damaged (line, why)) of the data rows
+    (line number, fields). A damaged row keeps its Frame# when readable but no time or markers."""
+    usual = Counter(len(fields) for _, fields in rows).most_common(1)[0][0]
+    data = np.full((len(rows), len(columns), 3), np.nan)
+    times = np.full(len(rows), np.nan)
+    frames = np.full(len(rows), np.nan)
+    damaged: list[tuple[int, str]] = []
+    for r, (line, fields) in enumerate(rows):
+        problem = trc_row_problem(fields, width, usual)
+        try:
+            frames[r], t, xyz = _trc_values(fields, columns)
+        except ValueError as err:
+            problem = problem or f"not a number ({str(err).split(': ', 1)[-1]})"
+        else:
+            if problem is None and not math.isfinite(frames[r] + t):
+                problem = "no Frame# or Time"
+            if problem is None and implausible_coordinates(xyz[None] * scale).any():
+                problem = f"a coordinate beyond {MAX_COORD_M:g} m or infinite"
+        if problem:
+            damaged.append((line, problem))
+            continue
+        times[r], data[r] = t, xyz
+    return data, times, frames, damaged
+
+
+def read_trc(path: Path, grf: Path | None = None, up: str = "y", allow_truncated: bool = False) -> Trial:
+    """Markers of a TRC file (tab separated; empty fields = missing), plus per-foot loads from a MOT.
+
+    Fewer complete rows than NumFrames (a cut file) is refused, or with ``allow_truncated`` cut to the
+    complete rows; a damaged row (too few fields, a non-number, an implausible coordinate) is kept as
+    a frame with every marker missing and listed in ``damaged_rows``."""
+    try:
+        text = path.read_text(errors="replace")
     except OSError as err:
         raise ImportFailed(f"{path}: cannot read ({err.strerror or err})") from None
+    lines = text.splitlines()
     if len(lines) < 6 or not lines[0].startswith("PathFileType"):
         raise ImportFailed(f"{path}: not a TRC file (no 'PathFileType' header)")
     keys = [k.strip() for k in lines[1].split("\t")]
@@ -446,39 +792,46 @@ def read_trc(path: Path, grf: Path | None = None, up: str = "y") -> Trial:
             names.append((_strip_prefix(n), col))
     if not names:
         raise ImportFailed(f"{path}: TRC has no marker names on line 4")
-    rows: list[list[str]] = []
-    for line in lines[5:]:
-        if not line.strip():
-            continue
-        fields = line.split("\t")
-        try:
-            float(fields[0])
-        except ValueError:
-            continue  # the X1/Y1/Z1 line or stray text
-        rows.append(fields)
-    if not rows:
+    num_frames = trc_header_count(head, "NumFrames", path)
+    num_markers = trc_header_count(head, "NumMarkers", path)
+    if num_markers is not None and num_markers != len(names):
+        raise ImportFailed(f"{path.name}: line 4 names {len(names)} markers, the header says NumMarkers {num_markers}")
+    width = 2 + 3 * len(names)
+    rows = [(n, line.split("\t")) for n, line in enumerate(lines[5:], start=6)
+            if line.strip() and not _is_coordinate_header(line)]
+    cut = bool(rows) and last_row_cut(len(rows[-1][1]), width, text.endswith(("\n", "\r")), len(rows), num_frames)
+    complete = len(rows) - cut
+    if not complete:
         raise ImportFailed(f"{path}: TRC has no data rows")
-    data = np.full((len(rows), len(names), 3), np.nan)
-    times = np.full(len(rows), np.nan)
-    try:
-        for r, fields in enumerate(rows):
-            times[r] = _float(fields[1]) if len(fields) > 1 else math.nan
-            for m, (_, col) in enumerate(names):
-                for k in range(3):
-                    if col + k < len(fields):
-                        data[r, m, k] = _float(fields[col + k])
-    except ValueError as err:
-        raise ImportFailed(f"{path}: bad number in data row {r + 1}: {err}") from None
+    data, times, frames, damaged = _parse_trc_rows(rows[:complete], [col for _, col in names], width, scale)
+    check_frame_numbers(path, list(zip([line for line, _ in rows[:complete]], frames.tolist())))
+    declared = num_frames if num_frames is not None else len(rows)
+    truncated = check_truncation(path, complete, declared, allow_truncated)
+    notes: list[str] = []
+    if cut and truncated is None:
+        notes.append(f"{path.name}: line {rows[-1][0]} ({trc_row_problem(rows[-1][1], width)}) lies beyond "
+                     f"the {declared} frames of NumFrames; ignored")
+    if complete > declared:
+        notes.append(f"{path.name} holds {complete} data rows, its header says NumFrames {declared}; "
+                     f"all {complete} imported")
+    rows = rows[:complete]
     data *= scale
     if up == "y":
         data = y_up_to_z_up(data)
-    t0 = times[0] if math.isfinite(times[0]) else 0.0
-    trial = Trial(path, [n for n, _ in names], rate, _seconds_ns(t0), data)
+    good = np.flatnonzero(np.isfinite(times))
+    if not good.size:
+        raise ImportFailed(f"{path.name}: every TRC data row is damaged (line {damaged[0][0]}: {damaged[0][1]})")
+    t0 = times[good[0]] - good[0] / rate
+    implausible = np.zeros(data.shape[:2], dtype=bool)
+    damaged_lines = {line for line, _ in damaged}
+    implausible[[r for r, (line, _) in enumerate(rows) if line in damaged_lines]] = True
+    trial = Trial(path, [n for n, _ in names], rate, _seconds_ns(t0), data, implausible=implausible,
+                  damaged_rows=damaged, truncated=truncated, notes=notes)
     trial.subject_id = path.stem.split("_")[0] or path.stem
     mot = grf if grf is not None else _find_mot(path)
     if mot is None:
         return trial
-    trial.foot_loads = read_mot(mot, up)
+    trial.foot_loads = read_mot(mot, up, allow_truncated, trial.notes)
     trial.notes.append(f"ground reaction forces from {mot.name}")
     return trial
 
@@ -504,12 +857,31 @@ def _foot_of_prefix(prefix: str) -> Foot | None:
     return None
 
 
-def read_mot(path: Path, up: str = "y") -> dict[Foot, tuple[np.ndarray, np.ndarray]]:
-    """Per-foot vertical ground reaction (stamps ns, N) from an OpenSim .mot/.sto GRF file."""
+_MOT_ROWS = re.compile(r"\s*(nrows|datarows)\s*[=\s]\s*(\d+)", re.IGNORECASE)
+
+
+def mot_declared_rows(header: Sequence[str]) -> int | None:
+    """The row count a .mot/.sto header declares (``nRows=N``, or ``datarows N`` in the old style)."""
+    for line in header:
+        match = _MOT_ROWS.match(line)
+        if match:
+            return int(match.group(2))
+    return None
+
+
+def read_mot(path: Path, up: str = "y", allow_truncated: bool = False,
+             notes: list[str] | None = None) -> dict[Foot, tuple[np.ndarray, np.ndarray]]:
+    """Per-foot vertical ground reaction (stamps ns, N) from an OpenSim .mot/.sto GRF file.
+
+    Fewer complete rows than the header's nRows/datarows (a cut file) is refused, or with
+    ``allow_truncated`` cut to the complete rows (noted in ``notes``). A damaged row (too few fields, a
+    non-number, no time, a vertical force beyond MAX_FORCE_N) is refused with its line: the loads are
+    written whole, so a hole in them cannot be left out the way a plate contact can."""
     try:
-        lines = path.read_text(errors="replace").splitlines()
+        text = path.read_text(errors="replace")
     except OSError as err:
         raise ImportFailed(f"{path}: cannot read ({err.strerror or err})") from None
+    lines = text.splitlines()
     try:
         end = next(i for i, line in enumerate(lines) if line.strip().lower() == "endheader")
     except StopIteration:
@@ -517,18 +889,29 @@ def read_mot(path: Path, up: str = "y") -> dict[Foot, tuple[np.ndarray, np.ndarr
     cols = [c.strip() for c in lines[end + 1].split("\t")] if end + 1 < len(lines) else []
     if not cols or cols[0].lower() != "time":
         raise ImportFailed(f"{path}: .mot column header must start with 'time'")
+    width = max(i for i, c in enumerate(cols) if c) + 1   # a header row may end in a tab
+    raw = [(n, line.split("\t")) for n, line in enumerate(lines[end + 2:], start=end + 3) if line.strip()]
+    declared = mot_declared_rows(lines[:end])
+    cut = bool(raw) and last_row_cut(len(raw[-1][1]), width, text.endswith(("\n", "\r")), len(raw), declared)
+    truncated = check_truncation(path, len(raw) - cut, declared if declared is not None else len(raw),
+                                 allow_truncated, "rows")
+    if truncated is not None and notes is not None:
+        notes.append(f"{path.name}: truncated: {truncated[0]} of {truncated[1]} rows; imported the "
+                     f"{truncated[0]} complete rows (--allow-truncated)")
+    raw = raw[:len(raw) - cut]
     rows = []
-    for n, line in enumerate(lines[end + 2:], start=end + 3):
-        if not line.strip():
-            continue
+    for n, fields in raw:
+        if len(fields) < width:
+            raise ImportFailed(f"{path}: line {n}: {len(fields)} of {width} fields")
         try:
-            rows.append([_float(v) for v in line.split("\t")[:len(cols)]])
+            rows.append([_float(v) for v in fields[:width]])
         except ValueError:
             raise ImportFailed(f"{path}: bad number on line {n}") from None
+        if not math.isfinite(rows[-1][0]):
+            raise ImportFailed(f"{path}: line {n}: no time")
     if not rows:
         raise ImportFailed(f"{path}: .mot has no data rows")
-    width = len(cols)
-    table = np.array([r + [math.nan] * (width - len(r)) for r in rows], dtype=float)
+    table = np.array(rows, dtype=float)
     t = table[:, 0]
     axis = "vy" if up == "y" else "vz"
     out: dict[Foot, tuple[np.ndarray, np.ndarray]] = {}
@@ -549,6 +932,11 @@ def read_mot(path: Path, up: str = "y") -> dict[Foot, tuple[np.ndarray, np.ndarr
             stamps = _seconds_ns(t[0]) + np.round(np.arange(n) * step * NS_PER_S).astype(np.int64)
         else:
             stamps = np.round(t * NS_PER_S).astype(np.int64)
+        with np.errstate(invalid="ignore"):
+            wild = np.flatnonzero(np.isinf(table[:, j]) | (np.abs(table[:, j]) > MAX_FORCE_N))
+        if wild.size:
+            raise ImportFailed(f"{path}: line {raw[wild[0]][0]}: {name} {table[wild[0], j]:g} N is not a ground "
+                               f"reaction (beyond {MAX_FORCE_N / 1000:g} kN; a corrupt file?)")
         out[foot] = (stamps, table[:, j].copy())
     if not out:
         raise ImportFailed(f"{path}: no per-foot vertical force columns (*ground_force_{axis})")
@@ -804,8 +1192,13 @@ def _warn(text: str) -> None:
 
 def run_import(file: Path, out: Path, marker_set: str | None = None, storage: str = "mcap",
                mass: float | None = None, height: float | None = None, force: bool = False,
-               grf: Path | None = None, trc_up: str = "y", quiet: bool = False) -> dict[str, Any]:
-    """Import ``file`` into the bag ``out`` (+ ``out.yaml``); returns a summary. Raises BallisticError."""
+               grf: Path | None = None, trc_up: str = "y", quiet: bool = False,
+               allow_truncated: bool = False) -> dict[str, Any]:
+    """Import ``file`` into the bag ``out`` (+ ``out.yaml``); returns a summary. Raises BallisticError.
+
+    A truncated file is refused unless ``allow_truncated`` (then its complete frames are imported);
+    implausible samples of a corrupt file are imported as missing (see the module doc), with warnings
+    that are also written as comments at the top of ``out.yaml``."""
     if not file.exists():
         raise ImportFailed(f"{file}: no such file")
     if storage not in ("mcap", "sqlite3"):
@@ -815,9 +1208,9 @@ def run_import(file: Path, out: Path, marker_set: str | None = None, storage: st
         raise ImportFailed(f"{out if out.exists() else yaml_path} exists (pass --force to replace it)")
     suffix = file.suffix.lower()
     if suffix == ".c3d":
-        trial = read_c3d(file)
+        trial = read_c3d(file, allow_truncated)
     elif suffix == ".trc":
-        trial = read_trc(file, grf, trc_up)
+        trial = read_trc(file, grf, trc_up, allow_truncated)
     else:
         raise ImportFailed(f"{file}: unknown file type {file.suffix or '(none)'} (expected .c3d or .trc)")
     if mass is not None:
@@ -830,12 +1223,24 @@ def run_import(file: Path, out: Path, marker_set: str | None = None, storage: st
     name = choose_marker_set(trial, marker_set)
     names, _ = needed_markers(name)
     absent = [m for m in names if m not in trial.labels]
-    warnings: list[str] = list(trial.notes)
+    warnings: list[str] = []
+    if trial.truncated:
+        done, declared = trial.truncated
+        warnings.append(f"{file.name}: truncated: {done} of {declared} frames; imported the {done} complete "
+                        "frames (--allow-truncated)")
+    warnings += trial.notes
+    blanked = blank_implausible_frames(trial, names)
+    if blanked.size:
+        if blanked.size == trial.markers.shape[0]:
+            raise ImportFailed(f"{file.name}: {implausible_frames_warning(trial, blanked).split(': all')[0]}; "
+                               "nothing plausible to import")
+        warnings.append(implausible_frames_warning(trial, blanked))
     if absent:
         warnings.append(f"markers {', '.join(absent)} of {name} are not in the file (not needed; sent as NaN)")
     contacts: list[Contact] = []
     if trial.plates:
         contacts = plate_contacts(trial, foot_landmarks(trial, name))
+        reject_contacts_near_implausible(trial.plates, contacts)
         for c in contacts:
             if not c.usable:
                 warnings.append(f"force plate {c.plate + 1} contact {c.on_ns / NS_PER_S:.3f}-{c.off_ns / NS_PER_S:.3f} s"
@@ -857,7 +1262,8 @@ def run_import(file: Path, out: Path, marker_set: str | None = None, storage: st
         counts = write_bag(tmp / out.name, storage, trial, names, loads)
         doc = params_document(trial, name, float(trial.mass_kg), float(trial.height_m), source)
         header = (f"# ballistic-import of {file.name}: ROS 2 params file for ballistic-convert / the nodes.\n"
-                  f"# Bag: {out.name} ({storage}); marker set {name}; events.source {source}.\n")
+                  f"# Bag: {out.name} ({storage}); marker set {name}; events.source {source}.\n"
+                  + "".join(f"# warning: {' '.join(w.split())}\n" for w in warnings))
         (tmp / "params.yaml").write_text(header + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
         if force:
             if out.is_dir():
@@ -874,7 +1280,8 @@ def run_import(file: Path, out: Path, marker_set: str | None = None, storage: st
         for w in warnings:
             _warn(w)
     return {"trial": trial, "marker_set": name, "contacts": contacts, "counts": counts,
-            "events_source": source, "params": yaml_path, "warnings": warnings}
+            "events_source": source, "params": yaml_path, "warnings": warnings,
+            "truncated": trial.truncated, "implausible_frames": blanked}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -889,6 +1296,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--grf", type=Path, default=None, help="ground-reaction .mot for a .trc (default: found beside it)")
     p.add_argument("--trc-up", default="y", choices=("y", "z"), help="vertical axis of a .trc (default y, OpenSim)")
     p.add_argument("--force", action="store_true", help="replace BAG and BAG.yaml if they exist")
+    p.add_argument("--allow-truncated", action="store_true",
+                   help="import the complete frames of a truncated file (warned) instead of refusing it")
     return p
 
 
@@ -902,7 +1311,7 @@ def main(argv: Iterable[str] | None = None) -> int:
             return 2
     try:
         summary = run_import(args.file, args.output, args.marker_set, args.storage, args.mass, args.height,
-                             args.force, args.grf, args.trc_up)
+                             args.force, args.grf, args.trc_up, allow_truncated=args.allow_truncated)
     except BallisticError as err:
         print(f"{PROG}: error: {' '.join(str(err).split())}", file=sys.stderr)
         return 2
