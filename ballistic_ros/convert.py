@@ -34,12 +34,20 @@ One BAG writes into OUT:
   ``--with-inputs`` every topic of the input bag is copied too, byte for byte, with its type and offered
   QoS (types the converter does not know included, using the definitions stored in the bag).
 - ``phase_portrait.png``: ωx against ẋ, energy contours every 0.1 J/kg, the boundary ẋ = −ωx, each
-  toe-off state marked by the foot leaving the ground and coloured by whether the condition holds.
+  toe-off state marked by the foot leaving the ground and coloured by whether the condition holds. States
+  not finite or beyond PHASE_LIMIT_M_S are not drawn (a note in the figure and in quality.csv counts them).
+  A plot that fails costs only the PNG: every other output is written, quality.csv and stderr say why,
+  the exit status is still 0.
+- ``.ballistic-convert``: the marker of a directory this tool wrote (tool, version, time, inputs).
+
+A run that finds no step says why (the pipeline's note, else what the converter counted: toe-offs, heel
+contacts, valid COM samples) in its summary line on stdout, on stderr and in quality.csv.
 
 Several BAGs write ``OUT/<bag name>/...`` each (name: the bag directory's name, or the file name without
 ``.mcap``/``.db3``; a repeated name gets ``-2``, ``-3``...), plus ``OUT/summary.csv`` (``bag, status, steps,
-violations, energy_mean, energy_sd, omega_mean, quality_issues, error``; status ``ok`` or ``failed``;
-energy_sd is the sample SD, empty below two steps) and ``OUT/phase_portrait.png`` over all bags.
+violations, energy_mean, energy_sd, omega_mean, quality_issues, error, note``; status ``ok`` or ``failed``;
+energy_sd is the sample SD, empty below two steps; note: why 0 steps, an output not written) and
+``OUT/phase_portrait.png`` over all bags.
 ``--jobs N`` converts N bags at a time in worker processes. A bag that fails leaves no directory, is marked
 ``failed`` with its reason in the summary and on stderr (one line per failed bag), and the exit status is 2.
 
@@ -55,11 +63,18 @@ foot (``topics.load_left``/``load_right``; ``auto`` and ``kinematic`` need none)
 ``events.source: reference`` the reference-events topic. A configured load topic that is absent is
 reported in quality.csv (the pipeline treats that sensor as silent).
 
-Failure behaviour: everything is written into a temporary directory beside OUT (same file system) and
-renamed to OUT only when complete. An existing OUT is never touched unless ``--force``; with ``--force`` it
-is replaced only after the new output is complete. On failure: no OUT (an existing one untouched), one line
-``ballistic-convert: <reason>`` on stderr, exit status 1. Exit status: 0 success, 1 failure (nothing
-written; also bad command-line arguments), 2 several bags of which some (not all) failed.
+Failure behaviour: everything is written into a temporary directory beside OUT (same file system,
+``.<OUT>.tmp-*``, with an ``owner`` file: host, pid, process start) and renamed to OUT only when complete.
+Refused, before anything is touched: an OUT that is, contains or lies inside an input (a bag or a params
+file; real paths), the current directory or one of its parents, a mount point. An existing OUT is never
+touched unless ``--force``, and ``--force`` replaces only a directory this tool wrote (it holds
+``.ballistic-convert``), and only after the new output is complete. On failure: no OUT (an existing one
+untouched), one line ``ballistic-convert: <reason>`` on stderr, exit status 1. A stop signal (SIGINT,
+SIGTERM, SIGHUP, SIGQUIT; one ignored at the start stays ignored) removes the temporary directory, stops
+the reader and worker processes, prints ``ballistic-convert: stopped by SIG...: no output written`` and
+exits 128 + the signal number. A run removes the temporary directories of the same OUT left by runs that
+are gone (killed with SIGKILL, a power loss). Exit status: 0 success, 1 failure (nothing written; also bad
+command-line arguments), 2 several bags of which some (not all) failed, 128 + N stopped by signal N.
 
 Progress: a progress line on stderr (tqdm when installed) while converting, unless ``--quiet`` or stderr is
 not a terminal. On success a one-line summary per bag goes to stdout (not with ``--quiet``).
@@ -78,17 +93,20 @@ import math
 import os
 import re
 import shutil
+import signal
+import socket
 import sys
 import tempfile
+import threading
 import time
 import warnings
 from collections import defaultdict, deque
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Generator, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, NoReturn
+from typing import IO, Any, NoReturn, cast
 
 import numpy as np
 
@@ -130,6 +148,8 @@ __all__ = [
 
 PROG = 'ballistic-convert'
 NODE = 'convert'  # QualityIssue.node of the converter's own notes
+#: QualityIssue.key (prefix) of the pipeline's note saying why a run found no step (helper D's core side).
+NO_STEPS_KEY = 'no_steps'
 
 STEPS_HEADER: tuple[str, ...] = ('step', 'side', 'stance', 'toe_off_time', 'com_x', 'com_xdot', 'omega',
                                  'energy', 'margin', 'holds', 'energy_sd', 'p_holds', 'verdict', 'flags')
@@ -140,7 +160,7 @@ COM_HEADER: tuple[str, ...] = (
     'right_x', 'right_y', 'right_z', 'right_vx', 'right_vy', 'right_vz', 'interpolated', 'quality')
 QUALITY_HEADER: tuple[str, ...] = ('time', 'node', 'level', 'message')
 SUMMARY_HEADER: tuple[str, ...] = ('bag', 'status', 'steps', 'violations', 'energy_mean', 'energy_sd',
-                                   'omega_mean', 'quality_issues', 'error')
+                                   'omega_mean', 'quality_issues', 'error', 'note')
 
 #: Messages decoded together (bulk decoding works per chunk; memory is a few MB).
 CHUNK_MESSAGES = 8192
@@ -708,6 +728,8 @@ class BagSummary:
     error: str = ''
     messages: int = 0
     seconds: float = 0.0
+    no_steps_why: str = ''    # with 0 steps: why (the pipeline's own note, else the converter's counts)
+    notes: list[str] = field(default_factory=list)   # outputs not written (the phase portrait), on stderr too
 
     @property
     def violations(self) -> int:
@@ -721,13 +743,19 @@ class BagSummary:
                 format_value(e.mean()) if len(e) else '',
                 format_value(e.std(ddof=1)) if len(e) >= 2 else '',
                 format_value(w.mean()) if len(w) else '',
-                str(self.quality_issues) if ok else '', self.error]
+                str(self.quality_issues) if ok else '', self.error, '; '.join(self.remarks())]
+
+    def remarks(self) -> list[str]:
+        """What the user must know besides the numbers: why there is no step, which output is missing."""
+        return ([self.no_steps_why] if self.no_steps_why and not self.steps else []) + self.notes
 
     def line(self) -> str:
         if self.status != 'ok':
             return f'{self.bag}: failed: {self.error}'
+        remarks = ''.join(f'; {r}' for r in self.remarks())
         return (f'{self.bag}: {len(self.steps)} steps, {self.violations} fail the condition, '
-                f'{self.quality_issues} data-quality issues ({self.messages} messages in {self.seconds:.1f} s)')
+                f'{self.quality_issues} data-quality issues ({self.messages} messages in {self.seconds:.1f} s)'
+                f'{remarks}')
 
 
 class _Sink:
@@ -758,6 +786,11 @@ class _Sink:
         self.quality_csv = self._csv(out_dir / 'quality.csv', QUALITY_HEADER)
         self.steps: list[Step] = []
         self.issues = 0
+        # what the run saw, to say why when it found no step
+        self.events = {'toe_off': 0, 'heel_contact': 0}
+        self.com_samples = 0
+        self.com_invalid = 0
+        self.no_steps_issue = ''   # the pipeline's own 'why no step' note, if it gave one
         self.missing: deque[tuple[int, tuple[str, ...]]] = deque()
         self.newest_ns = 0
         loads = [tp for tp, k in plan.kinds.items() if k == _LOAD]
@@ -805,7 +838,9 @@ class _Sink:
                     lab = pipe.label(r)
                 w(self.t_com, r.stamp_ns, wire.encode_com(r, lab.stance, lab.com_x, lab.com_xdot))
                 com_rows.append(self._com_row(r, lab.stance, lab.com_x, lab.com_xdot))
+                self.com_samples += 1
             elif isinstance(r, GaitEvent):
+                self.events[r.kind] = self.events.get(r.kind, 0) + 1
                 w(self.t_events, r.stamp_ns, wire.encode_event(r, self.subject))
                 self.events_csv.writerow([format_time_ns(r.stamp_ns), r.foot, r.kind, r.source])
             elif isinstance(r, Step):
@@ -818,6 +853,8 @@ class _Sink:
             elif isinstance(r, QualityIssue):
                 w(self.t_warnings, r.stamp_ns, wire.encode_issue(r, self.subject))
                 self._quality(r.stamp_ns, r.node, r.level, r.message)
+                if r.key.startswith(NO_STEPS_KEY):
+                    self.no_steps_issue = _one_line(r.message)
         if com_rows:
             self.com_file.write(''.join(com_rows))
 
@@ -829,6 +866,7 @@ class _Sink:
         notes: list[str] = []
         if not (_isfinite(lab[0]) and _isfinite(lab[1]) and _isfinite(lab[2])):   # not s.valid
             notes.append('com_invalid')
+            self.com_invalid += 1
         missing = self.missing
         stamp = s.stamp_ns
         while missing and missing[0][0] < stamp:
@@ -848,6 +886,31 @@ class _Sink:
         # '%.9g' % v is format_value(v) (the same float formatting, for every float incl. nan/inf/-0)
         return _COM_LINE % (format_time_ns(stamp), stance or '', float(com_x), float(com_xdot), *values,
                             'true' if s.interpolated else 'false', quality)
+
+    def why_no_steps(self) -> str:
+        """Why a run found no step: the pipeline's note if it gave one, else what the converter counted
+        (written to quality.csv then)."""
+        if self.no_steps_issue:
+            return self.no_steps_issue if self.no_steps_issue.startswith('0 steps') else \
+                f'0 steps: {self.no_steps_issue}'
+        toe_offs, contacts = self.events.get('toe_off', 0), self.events.get('heel_contact', 0)
+        valid = self.com_samples - self.com_invalid
+        if self.com_samples == 0:
+            cause = 'no COM sample (no marker frame decoded)'
+        elif valid == 0:
+            cause = 'every COM sample invalid (markers missing)'
+        elif toe_offs + contacts == 0:
+            cause = 'no gait event detected (no load crossing the contact threshold?)'
+        elif toe_offs == 0:
+            cause = 'no toe-off detected'
+        elif contacts == 0:
+            cause = 'no heel contact detected (no double support observed)'
+        else:
+            cause = 'no toe-off ended a double support with a valid COM'
+        why = (f'0 steps: {cause} ({toe_offs} toe-offs, {contacts} heel contacts, {valid} of '
+               f'{self.com_samples} COM samples valid)')
+        self._quality(self.newest_ns, NODE, 'WARN', why)
+        return why
 
     def close(self) -> None:
         for f in self.files:
@@ -908,68 +971,130 @@ def convert_bag(bag: str | os.PathLike[str], out_dir: str | os.PathLike[str], cf
             feeder = _Feeder(plan, cfg, pipe, tap=sink.gaps.chunk, per_message=per_message)
             if progress is not None:
                 progress.start(sum(plan.counts.values()) if with_inputs else plan.read_count)
-            for recs in feeder.run(copy, progress):
-                sink.records(recs)
+            records = cast(Generator[list[Record], None, None], feeder.run(copy, progress))
+            try:
+                for recs in records:
+                    sink.records(recs)
+            finally:
+                records.close()   # now, not when garbage-collected: stops a reader process on any exit
             summary.messages = plan.read_count if copy is None else sum(plan.counts.values())
             for note in copy_notes:
                 sink._quality(0, NODE, 'WARN', note)
+            if not sink.steps:
+                summary.no_steps_why = sink.why_no_steps()
+            summary.notes += _plot_or_note(sink, out / 'phase_portrait.png', f'{summary.bag}: toe-off states')
         finally:
             sink.close()
     summary.steps = sink.steps
     summary.quality_issues = sink.issues
-    plot_phase_portrait([(summary.bag, sink.steps)], out / 'phase_portrait.png',
-                        title=f'{summary.bag}: toe-off states')
     summary.seconds = time.perf_counter() - t_start
     return summary
 
 
+def _plot_or_note(sink: _Sink, path: Path, title: str) -> list[str]:
+    """Plot a bag's phase portrait; a failure is a note (quality.csv, returned for stderr), never a lost
+    conversion: every other output is written already. Off-scale steps are noted in quality.csv."""
+    try:
+        off_scale = plot_phase_portrait([('', sink.steps)], path, title=title)
+    except Exception as err:   # any plotting failure (matplotlib, memory): the CSVs and the bag stay
+        path.unlink(missing_ok=True)
+        note = f'phase_portrait.png not written: plot failed: {type(err).__name__}: {_one_line(err)}'
+        sink._quality(sink.newest_ns, NODE, 'ERROR', note)
+        return [note]
+    if off_scale:
+        sink._quality(sink.newest_ns, NODE, 'WARN',
+                      f'phase portrait: {off_scale} of {len(sink.steps)} steps off-scale (not finite, or |ωx| '
+                      f'or |ẋ| > {PHASE_LIMIT_M_S:g} m/s): not drawn')
+    return []
+
+
 # ========================================================================================== phase plot
+#: Largest |ωx| and |ẋ| (m/s) the phase portrait draws. Twice the fastest walking speeds (the walk-run
+#: transition is near 2 m/s, race walking about 4 m/s): a toe-off state beyond it, or not finite, can only
+#: come from bad data; it is counted as off-scale and not drawn, so the axes (and the plot's cost) stay bounded.
+PHASE_LIMIT_M_S = 5.0
+#: The energy contours are drawn every ENERGY_STEP_J_KG (the study's figure), widened to 0.2, 0.5, 1, 2 ...
+#: J/kg when the axes would need more than MAX_CONTOURS lines (a readable figure, a bounded cost).
+ENERGY_STEP_J_KG = 0.1
+MAX_CONTOURS = 40
+#: Points per axis of the energy grid the contours are computed on (a constant cost).
+_GRID_POINTS = 300
+#: Default axes (m/s): the region of walking toe-off states, extended to hold every drawn state.
+_DEFAULT_U = (-0.8, 0.2)
+_DEFAULT_V = (0.0, 1.0)
+_AXIS_PAD_M_S = 0.1
+
+
+def _energy_step(e_lo: float, e_hi: float) -> float:
+    """The contour spacing: ENERGY_STEP_J_KG, or the next 1-2-5 multiple keeping at most MAX_CONTOURS lines."""
+    step = ENERGY_STEP_J_KG
+    factors = (2.0, 2.5, 2.0)   # 0.1 -> 0.2 -> 0.5 -> 1 -> 2 -> 5 ...
+    k = 0
+    while (e_hi - e_lo) / step > MAX_CONTOURS:
+        step *= factors[k % 3]
+        k += 1
+    return step
+
+
 def plot_phase_portrait(groups: Sequence[tuple[str, Sequence[Step]]], path: str | os.PathLike[str],
-                        title: str = 'Toe-off states') -> None:
+                        title: str = 'Toe-off states') -> int:
     """The study's phase portrait (Fig. 1C/6B): ωx (m/s) horizontally against ẋ (m/s), orbital-energy
     contours every 0.1 J/kg, the boundary ẋ = −ωx (thick dashed), each toe-off state marked by the foot
-    leaving the ground (circle left, triangle right) and coloured by whether the condition holds."""
+    leaving the ground (circle left, triangle right) and coloured by whether the condition holds.
+
+    Returns the number of off-scale steps (not finite, or beyond PHASE_LIMIT_M_S): they are not drawn and
+    a note in the figure counts them. The axes, the grid and so the cost are bounded whatever the values."""
     import matplotlib
 
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
     steps = [s for _, group in groups for s in group]
-    u = np.array([s.omega * s.com_x for s in steps], dtype=float)
-    v = np.array([s.com_xdot for s in steps], dtype=float)
-    finite = np.isfinite(u) & np.isfinite(v)
-    lo_u = min(-0.8, float(u[finite].min()) - 0.1) if finite.any() else -0.8
-    hi_u = max(0.2, float(u[finite].max()) + 0.1) if finite.any() else 0.2
-    lo_v = min(0.0, float(v[finite].min()) - 0.1) if finite.any() else 0.0
-    hi_v = max(1.0, float(v[finite].max()) + 0.1) if finite.any() else 1.0
+    with np.errstate(all='ignore'):   # inf * 0 and the like: such a state is off-scale, not an error
+        u = np.array([s.omega * s.com_x for s in steps], dtype=float)
+        v = np.array([s.com_xdot for s in steps], dtype=float)
+    shown = np.isfinite(u) & np.isfinite(v) & (np.abs(u) <= PHASE_LIMIT_M_S) & (np.abs(v) <= PHASE_LIMIT_M_S)
+    off_scale = int(len(steps) - shown.sum())
+    lo_u = min(_DEFAULT_U[0], float(u[shown].min()) - _AXIS_PAD_M_S) if shown.any() else _DEFAULT_U[0]
+    hi_u = max(_DEFAULT_U[1], float(u[shown].max()) + _AXIS_PAD_M_S) if shown.any() else _DEFAULT_U[1]
+    lo_v = min(_DEFAULT_V[0], float(v[shown].min()) - _AXIS_PAD_M_S) if shown.any() else _DEFAULT_V[0]
+    hi_v = max(_DEFAULT_V[1], float(v[shown].max()) + _AXIS_PAD_M_S) if shown.any() else _DEFAULT_V[1]
     fig, ax = plt.subplots(figsize=(6.4, 5.6), dpi=120)
-    gu, gv = np.meshgrid(np.linspace(lo_u, hi_u, 300), np.linspace(lo_v, hi_v, 300))
-    energy = pendulum.orbital_energy(gu, gv, 1.0)  # with u = ωx: ½ẋ² − ½(ωx)²
-    e_lo, e_hi = float(energy.min()), float(energy.max())
-    levels = np.arange(math.floor(e_lo / 0.1), math.ceil(e_hi / 0.1) + 1) * 0.1
-    levels = levels[(levels > e_lo) & (levels < e_hi) & (np.abs(levels) > 1e-9)]
-    if len(levels):
-        cs = ax.contour(gu, gv, energy, levels=levels, colors='0.6', linewidths=0.7)
-        ax.clabel(cs, fmt='%.1f', fontsize=7)
-    line_u = np.array([lo_u, hi_u])
-    ax.plot(line_u, -line_u, 'k--', linewidth=2.5, label=r'$\dot x = -\omega x$ (E = 0)')
-    for side, marker in (('left', 'o'), ('right', '^')):
-        for holds, colour, verdict in ((True, 'tab:green', 'holds'), (False, 'tab:red', 'fails')):
-            sel = np.array([s.side == side and s.holds == holds for s in steps], dtype=bool) & finite
-            if sel.any():
-                ax.scatter(u[sel], v[sel], marker=marker, c=colour, edgecolors='k', linewidths=0.5, s=36,
-                           zorder=3, label=f'{side} toe-off, {verdict} ({int(sel.sum())})')
-    ax.set_xlim(lo_u, hi_u)
-    ax.set_ylim(lo_v, hi_v)
-    ax.set_xlabel(r'$\omega x$ (m/s)   (COM relative to the stance ankle)')
-    ax.set_ylabel(r'$\dot x$ (m/s)')
-    ax.set_title(title if steps else f'{title} (no steps)')
-    ax.grid(True, linewidth=0.3)
-    if steps:
-        ax.legend(loc='upper right', fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, format='png')
-    plt.close(fig)
+    try:
+        gu, gv = np.meshgrid(np.linspace(lo_u, hi_u, _GRID_POINTS), np.linspace(lo_v, hi_v, _GRID_POINTS))
+        energy = pendulum.orbital_energy(gu, gv, 1.0)  # with u = ωx: ½ẋ² − ½(ωx)²
+        e_lo, e_hi = float(energy.min()), float(energy.max())
+        step = _energy_step(e_lo, e_hi)
+        levels = np.arange(math.floor(e_lo / step), math.ceil(e_hi / step) + 1) * step
+        levels = levels[(levels > e_lo) & (levels < e_hi) & (np.abs(levels) > 1e-9)]
+        if len(levels):
+            cs = ax.contour(gu, gv, energy, levels=levels, colors='0.6', linewidths=0.7)
+            ax.clabel(cs, fmt='%.1f', fontsize=7)
+        line_u = np.array([lo_u, hi_u])
+        ax.plot(line_u, -line_u, 'k--', linewidth=2.5, label=r'$\dot x = -\omega x$ (E = 0)')
+        for side, marker in (('left', 'o'), ('right', '^')):
+            for holds, colour, verdict in ((True, 'tab:green', 'holds'), (False, 'tab:red', 'fails')):
+                sel = np.array([s.side == side and s.holds == holds for s in steps], dtype=bool) & shown
+                if sel.any():
+                    ax.scatter(u[sel], v[sel], marker=marker, c=colour, edgecolors='k', linewidths=0.5, s=36,
+                               zorder=3, label=f'{side} toe-off, {verdict} ({int(sel.sum())})')
+        if off_scale:
+            ax.text(0.02, 0.02, f'{off_scale} of {len(steps)} steps off-scale (not finite, or |ωx| or |ẋ| '
+                                f'> {PHASE_LIMIT_M_S:g} m/s): not drawn', transform=ax.transAxes, fontsize=7,
+                    color='tab:red', va='bottom', ha='left')
+        ax.set_xlim(lo_u, hi_u)
+        ax.set_ylim(lo_v, hi_v)
+        ax.set_xlabel(r'$\omega x$ (m/s)   (COM relative to the stance ankle)')
+        ax.set_ylabel(r'$\dot x$ (m/s)')
+        ax.set_title(title if steps else f'{title} (no steps)')
+        ax.grid(True, linewidth=0.3)
+        if shown.any():
+            ax.legend(loc='upper right', fontsize=7)
+        fig.tight_layout()
+        fig.savefig(path, format='png')
+    finally:
+        plt.close(fig)
+    return off_scale
 
 
 # =============================================================================================== CLI
@@ -1066,9 +1191,14 @@ def _quiet_warnings() -> None:
 
 
 def _in_job_worker() -> None:
-    """ProcessPoolExecutor initializer of --jobs N: no reader process per bag (the jobs use the cores)."""
+    """ProcessPoolExecutor initializer of --jobs N: no reader process per bag (the jobs use the cores), and
+    the default action for the stop signals (a forked worker inherits the parent's handlers, which raise
+    an exception its task loop would catch; the parent stops the workers itself, see _stop_workers)."""
     global _reader_process_allowed
     _reader_process_allowed = False
+    for sig in _STOP_SIGNALS:
+        if signal.getsignal(sig) is not signal.SIG_IGN:
+            signal.signal(sig, signal.SIG_DFL)
 
 
 def _run_job(job: _Job, progress: Progress | None = None) -> BagSummary:
@@ -1079,13 +1209,16 @@ def _run_job(job: _Job, progress: Progress | None = None) -> BagSummary:
         bagio.bag_topics(job.bag)  # is it a readable bag at all? (says so before any params problem)
         cfg = load_bag_config(job.bag, job.params)
         summary = convert_bag(job.bag, out, cfg, job.storage, job.with_inputs, progress)
+        _write_marker(out, [Path(job.bag)], _params_used([Path(job.bag)], job.params))
         summary.bag = job.name
         return summary
     except BallisticError as err:
         shutil.rmtree(out, ignore_errors=True)
+        _raise_if_stopping()
         return BagSummary(job.name, status='failed', error=_explain(err))
     except Exception as err:  # a bug must not take the other bags down
         shutil.rmtree(out, ignore_errors=True)
+        _raise_if_stopping()
         return BagSummary(job.name, status='failed', error=f'internal error: {type(err).__name__}: '
                                                           f'{_one_line(err)}')
 
@@ -1108,8 +1241,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--jobs', type=int, default=1, metavar='N', help='bags converted in parallel (processes)')
     p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap', help='storage of OUT/derived')
     p.add_argument('--with-inputs', action='store_true', help='also copy every input topic into OUT/derived')
-    p.add_argument('--force', action='store_true', help='replace an existing OUT (only once the new one is '
-                                                        'complete)')
+    p.add_argument('--force', action='store_true', help=f'replace an existing OUT that {PROG} wrote (it holds '
+                                                        f'{MARKER_FILE}), only once the new one is complete')
     p.add_argument('--quiet', action='store_true', help='no progress line, no summary on stdout')
     return p
 
@@ -1120,27 +1253,308 @@ def _fail(message: str) -> int:
     return 1
 
 
-def _install(tmp: Path, out: Path, force: bool) -> None:
-    """Rename the finished tmp directory to OUT (replacing an existing OUT with --force)."""
-    if out.exists() or out.is_symlink():
-        if not force:
-            raise ConvertError(f'{out} exists already (use --force to replace it)')
-        old = Path(tempfile.mkdtemp(prefix=f'.{out.name}.old-', dir=out.parent))
+def _warn(message: str) -> None:
+    """A one-line note on stderr for a run that goes on (or succeeded): an output missing, why no step."""
+    sys.stderr.write(f'{PROG}: {_one_line(message)}\n')
+    sys.stderr.flush()
+
+
+# ------------------------------------------------------------------------------------------ stop signals
+#: Signals that stop a run cleanly: temporary files removed, the reader and worker processes stopped, one
+#: line on stderr, exit status 128 + the signal number (the shells' convention): SIGINT (Ctrl-C, 130),
+#: SIGTERM (kill, a job scheduler, 143), SIGHUP (terminal closed, 129), SIGQUIT (Ctrl-\, 131), where they
+#: exist. A signal ignored when the run starts (nohup) stays ignored.
+_STOP_SIGNALS: tuple[signal.Signals, ...] = tuple(
+    getattr(signal, name) for name in ('SIGINT', 'SIGTERM', 'SIGHUP', 'SIGQUIT') if hasattr(signal, name))
+#: Seconds a terminated --jobs worker gets to exit before it is killed.
+_WORKER_STOP_S = 5.0
+_stop_signal: int | None = None   # the first stop signal of this run (later ones wait for the cleanup)
+
+
+class _Stopped(BaseException):
+    """A stop signal arrived. A BaseException, so that no ``except Exception`` on the way swallows it."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _on_stop_signal(signum: int, _frame: object) -> None:
+    global _stop_signal
+    if _stop_signal is not None:   # stopping already: the cleanup runs to its end
+        return
+    _stop_signal = signum
+    raise _Stopped(signum)
+
+
+def _raise_if_stopping() -> None:
+    """Re-raise a stop that an exception handler on the way turned into another error."""
+    if _stop_signal is not None:
+        raise _Stopped(_stop_signal)
+
+
+@contextmanager
+def _stop_on_signals() -> Iterator[None]:
+    """While converting, the stop signals raise _Stopped in the main thread (previous handlers restored
+    after; nothing is installed outside the main thread, where Python cannot)."""
+    global _stop_signal
+    _stop_signal = None
+    previous: dict[int, Any] = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in _STOP_SIGNALS:
+            current = signal.getsignal(sig)
+            if current in (signal.SIG_DFL, signal.default_int_handler):   # not ignored, nor someone else's
+                previous[sig] = signal.signal(sig, _on_stop_signal)
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+@contextmanager
+def _signals_held() -> Iterator[None]:
+    """Stop signals wait (blocked) until the block is done: for the steps that must not be cut half-way
+    (creating a temporary directory and its owner file, renaming OUT into place, removing the temporary
+    directory). A signal that came meanwhile is handled right after."""
+    if not hasattr(signal, 'pthread_sigmask'):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _stopped_status(signum: int, progress_on: bool) -> int:
+    """The one line and the exit status (128 + signal) of a run stopped by a signal."""
+    name = signal.Signals(signum).name
+    sys.stderr.write(('\r\x1b[K' if progress_on else '') + f'{PROG}: stopped by {name}: no output written\n')
+    sys.stderr.flush()
+    return 128 + signum
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Stop the --jobs workers now (a stop signal): terminate them and wait until they are gone, so that
+    none writes into the temporary directory while it is removed."""
+    procs = list((getattr(pool, '_processes', None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        if proc.is_alive():
+            proc.terminate()
+    for proc in procs:
+        proc.join(_WORKER_STOP_S)
+        if proc.is_alive():
+            proc.kill()
+            proc.join()
+
+
+# ------------------------------------------------------------------------------------ the output directory
+#: The file ballistic-convert writes into every output directory (OUT, and each OUT/<bag> of a batch):
+#: ``tool: ballistic-convert``, ``version:``, ``written:`` (UTC) and one ``input:``/``params:`` line per input
+#: file (real paths). --force replaces an existing OUT only if it holds this file: only what the tool wrote.
+MARKER_FILE = '.ballistic-convert'
+_MARKER_FIRST_LINE = f'tool: {PROG}'
+#: In each temporary directory beside OUT: ``<host> <pid> <process start>`` of the run that made it, so that
+#: a later run removes the temporary directories of runs that are gone, and never a live run's.
+_OWNER_FILE = 'owner'
+_TMP_TAG, _OLD_TAG = 'tmp', 'old'   # .OUT.tmp-*: a run's output being written; .OUT.old-*: OUT being replaced
+
+
+def _version() -> str:
+    try:
+        from importlib.metadata import version
+        return version('ballistic_ros')
+    except Exception:  # not installed as a distribution (source tree): the marker says so
+        return 'unknown'
+
+
+def _params_used(bags: Sequence[Path], params: str | None) -> list[Path]:
+    """The params files a run reads: --params, else each bag's params file beside it if there is one."""
+    if params is not None:
+        return [Path(params)]
+    return [p for p in (params_beside(b) for b in bags) if p.is_file()]
+
+
+def _write_marker(directory: Path, bags: Sequence[Path], params: Sequence[Path]) -> None:
+    """Mark a directory as written by this tool (see MARKER_FILE)."""
+    lines = [_MARKER_FIRST_LINE, f'version: {_version()}',
+             f'written: {time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}',
+             *(f'input: {os.path.realpath(b)}' for b in bags), *(f'params: {os.path.realpath(p)}' for p in params)]
+    (directory / MARKER_FILE).write_text('\n'.join(lines) + '\n', encoding='utf-8')
+
+
+def _written_by_us(directory: Path) -> bool:
+    """Does a directory hold this tool's marker file (a regular file whose first line names the tool)?"""
+    marker = directory / MARKER_FILE
+    if marker.is_symlink() or not marker.is_file():
+        return False
+    try:
+        with marker.open(encoding='utf-8', errors='replace') as f:
+            return f.readline().rstrip('\n') == _MARKER_FIRST_LINE
+    except OSError:
+        return False
+
+
+def _inside(path: str, parent: str) -> bool:
+    """Is the real path ``path`` strictly inside the real path ``parent``?"""
+    return path != parent and os.path.commonpath([path, parent]) == parent
+
+
+def _refusal(out: Path, inputs: Sequence[Path], force: bool) -> str | None:
+    """Why OUT must not be written, or None. Refused: OUT that is, contains or lies inside an input (a bag,
+    a params file; real paths, symlinks resolved), the current directory or one of its parents, a mount
+    point; an existing OUT without --force; with --force, an existing OUT that is not a directory this
+    tool wrote (a symlink, a file, a directory without MARKER_FILE)."""
+    real = os.path.realpath(out)
+    for item in inputs:
+        item_real = os.path.realpath(item)
+        if real == item_real:
+            return f'{out}: OUT is one of the inputs ({item})'
+        if _inside(item_real, real):
+            return f'{out}: OUT contains the input {item}: it would be replaced; choose another OUT'
+        if _inside(real, item_real):
+            return f'{out}: OUT lies inside the input {item}; choose an OUT outside it'
+    cwd = os.path.realpath(os.getcwd())
+    if real == cwd or _inside(cwd, real):
+        return f'{out}: OUT is the current directory or one of its parents; choose a new directory'
+    if not (out.exists() or out.is_symlink()):
+        return None
+    if os.path.ismount(out):
+        return f'{out}: OUT is a mount point: not replaced; choose a new directory inside it'
+    if not force:
+        return f'{out} exists already (use --force to replace it)'
+    return _refusal_to_replace(out)
+
+
+def _refusal_to_replace(out: Path) -> str | None:
+    """Why --force must not replace an existing OUT (None: it is a directory this tool wrote)."""
+    if out.is_symlink():
+        return f'{out}: OUT is a symbolic link: not replaced; give a new directory'
+    if not out.is_dir():
+        return f'{out} exists and is not a directory: not replaced'
+    if not _written_by_us(out):
+        return (f'{out} exists and was not written by {PROG} (no {MARKER_FILE} in it): not replaced; move it '
+                f'away or choose another OUT')
+    return None
+
+
+def _temp_prefix(out: Path, tag: str) -> str:
+    return f'.{out.name}.{tag}-'
+
+
+def _process_start(pid: int) -> str:
+    """A process's start time (clock ticks since boot, from /proc), '' where unknown: with the pid it
+    names one process (pids are reused)."""
+    try:
+        stat = Path(f'/proc/{pid}/stat').read_text()
+    except OSError:
+        return ''
+    fields = stat.rsplit(')', 1)[-1].split()   # after the command name: field 3 (state) onwards
+    return fields[19] if len(fields) > 19 else ''   # field 22, starttime
+
+
+def _owner_line() -> str:
+    return f'{socket.gethostname()} {os.getpid()} {_process_start(os.getpid())}'.rstrip()
+
+
+def _owner_gone(line: str) -> bool:
+    """Is the run named by an owner line gone (same host, and its pid dead or now another process)?"""
+    parts = line.split()
+    if len(parts) < 2 or parts[0] != socket.gethostname() or not parts[1].isdigit():
+        return False   # another machine's (a shared file system), or unreadable: not ours to judge
+    pid = int(parts[1])
+    if pid == os.getpid():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:   # alive, another user's
+        return False
+    start = parts[2] if len(parts) > 2 else ''
+    now = _process_start(pid)
+    return bool(start and now and now != start)
+
+
+def _make_temp(parent: Path, out: Path, tag: str) -> Path:
+    """A temporary directory beside OUT holding its owner file (never one without: signals held)."""
+    with _signals_held():
+        tmp = Path(tempfile.mkdtemp(prefix=_temp_prefix(out, tag), dir=parent))
+        try:
+            (tmp / _OWNER_FILE).write_text(_owner_line() + '\n', encoding='utf-8')
+        except OSError:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+    return tmp
+
+
+def _sweep_stale(parent: Path, out: Path) -> None:
+    """Remove the temporary directories of OUT left by runs that are gone (killed, power loss): only those
+    with this tool's prefix and an owner file naming a dead process. An ``.old-`` one holds a previous OUT
+    that --force was replacing: removed only once OUT is again a directory this tool wrote."""
+    removed: list[str] = []
+    prefixes = (_temp_prefix(out, _TMP_TAG), _temp_prefix(out, _OLD_TAG))
+    try:
+        entries = [p for p in parent.iterdir() if p.name.startswith(prefixes)]
+    except OSError:
+        return
+    for path in entries:
+        try:
+            if path.is_symlink() or not path.is_dir():
+                continue
+            owner = (path / _OWNER_FILE).read_text(encoding='utf-8', errors='replace')
+        except OSError:
+            continue
+        if not _owner_gone(owner):
+            continue
+        if path.name.startswith(prefixes[1]) and not _written_by_us(out):
+            _warn(f'{path} holds the previous {out.name} of an interrupted --force run: left in place')
+            continue
+        shutil.rmtree(path, ignore_errors=True)
+        removed.append(path.name)
+    if removed:
+        _warn(f'removed {len(removed)} temporary folder(s) of interrupted runs: {", ".join(sorted(removed))}')
+
+
+def _install(tmp_out: Path, out: Path, force: bool) -> None:
+    """Rename the finished output to OUT (with --force replacing an existing OUT this tool wrote), with
+    the stop signals held: OUT is either the old or the new output, never none or half of one."""
+    with _signals_held():
+        if not (out.exists() or out.is_symlink()):
+            os.rename(tmp_out, out)
+            return
+        reason = _refusal_to_replace(out) if force else f'{out} exists already (use --force to replace it)'
+        if reason is not None:   # appeared, or changed, during the run
+            raise ConvertError(reason)
+        old = _make_temp(out.parent, out, _OLD_TAG)
         os.rename(out, old / out.name)
         try:
-            os.rename(tmp, out)
+            os.rename(tmp_out, out)
         except OSError:
             os.rename(old / out.name, out)
+            shutil.rmtree(old, ignore_errors=True)
             raise
         shutil.rmtree(old, ignore_errors=True)
-        return
-    os.rename(tmp, out)
 
 
+# ------------------------------------------------------------------------------------------------ main
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``ballistic-convert``; returns the exit status."""
     args = _parser().parse_args(argv)
     _quiet_warnings()
+    progress_on = not args.quiet and sys.stderr.isatty()
+    with _stop_on_signals():
+        try:
+            return _main(args, progress_on)
+        except _Stopped as stop:
+            return _stopped_status(stop.signum, progress_on)
+        except KeyboardInterrupt:   # SIGINT with a handler of the caller's (main() called as a library)
+            return _stopped_status(signal.SIGINT, progress_on)
+
+
+def _main(args: argparse.Namespace, progress_on: bool) -> int:
     # The modules and their data stay for the whole run: keep them out of the cyclic GC's full passes
     # (a conversion allocates millions of small objects; each full pass would walk all of them again).
     gc.collect()
@@ -1149,35 +1563,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     bags = [Path(b) for b in args.bags]
     if args.jobs < 1:
         return _fail(f'--jobs: expected >= 1, got {args.jobs}')
-    if (out.exists() or out.is_symlink()) and not args.force:
-        return _fail(f'{out} exists already (use --force to replace it)')
-    if out.exists() and not out.is_dir():
-        return _fail(f'{out} exists and is not a directory')
+    params = _params_used(bags, args.params)
+    reason = _refusal(out, [*bags, *params], args.force)
+    if reason is not None:
+        return _fail(reason)
     parent = out.parent if str(out.parent) else Path('.')
     if not parent.is_dir():
         return _fail(f'{parent}: no such directory (the parent of OUT must exist)')
-    resolved = {os.path.realpath(b) for b in bags}
-    if os.path.realpath(out) in resolved:
-        return _fail(f'{out}: OUT is one of the input bags')
     if args.params is not None:
         try:
             load_config([args.params])  # a bad params file fails everything at once
         except ConfigError as err:
             return _fail(str(err))
-    progress_on = not args.quiet and sys.stderr.isatty()
+    _sweep_stale(parent, out)
     try:
-        tmp = Path(tempfile.mkdtemp(prefix=f'.{out.name}.tmp-', dir=parent))
+        tmp = _make_temp(parent, out, _TMP_TAG)
     except OSError as err:
         return _fail(f'cannot create a temporary directory in {parent}: {err.strerror or err}')
     try:
         if len(bags) == 1:
             return _main_single(bags[0], out, tmp, args, progress_on)
         return _main_batch(bags, out, tmp, args, progress_on)
-    except KeyboardInterrupt:
-        sys.stderr.write(f'\r\x1b[K{PROG}: interrupted\n' if progress_on else f'{PROG}: interrupted\n')
-        return 130
     finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        with _signals_held():
+            shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _main_single(bag: Path, out: Path, tmp: Path, args: argparse.Namespace, progress_on: bool) -> int:
@@ -1187,23 +1596,55 @@ def _main_single(bag: Path, out: Path, tmp: Path, args: argparse.Namespace, prog
         cfg = load_bag_config(bag, args.params)
         work = tmp / 'out'
         summary = convert_bag(bag, work, cfg, args.storage, args.with_inputs, progress)
+        _write_marker(work, [bag], _params_used([bag], args.params))
         progress.close()
         _install(work, out, args.force)
     except BallisticError as err:
         progress.close()
+        _raise_if_stopping()
         return _fail(_explain(err))
     except OSError as err:
         progress.close()
+        _raise_if_stopping()
         return _fail(f'{out}: {err.strerror or err}')
     except Exception as err:  # a bug: still one line, still no OUT
         progress.close()
+        _raise_if_stopping()
         if os.environ.get('BALLISTIC_DEBUG'):
             raise
         return _fail(f'internal error: {type(err).__name__}: {_one_line(err)} (set BALLISTIC_DEBUG=1 for a '
                      f'traceback)')
+    for remark in summary.remarks():
+        _warn(f'{summary.bag}: {remark}')
     if not args.quiet:
         print(summary.line())
     return 0
+
+
+def _run_jobs(jobs: list[_Job], n_workers: int, progress: _Progress) -> dict[str, BagSummary]:
+    """Every job's summary: in this process, or in n_workers worker processes (stopped on a stop signal)."""
+    results: dict[str, BagSummary] = {}
+    if n_workers == 1:
+        for job in jobs:
+            results[job.name] = _run_job(job)
+            progress.advance(1)
+        return results
+    with ProcessPoolExecutor(max_workers=min(n_workers, len(jobs)), initializer=_in_job_worker) as pool:
+        try:
+            futures = {pool.submit(_run_job, job): job for job in jobs}
+            for fut in as_completed(futures):
+                job = futures[fut]
+                try:
+                    results[job.name] = fut.result()
+                except Exception as err:  # the worker process died
+                    _raise_if_stopping()
+                    shutil.rmtree(job.out_dir, ignore_errors=True)
+                    results[job.name] = BagSummary(job.name, 'failed', error=f'worker failed: {_one_line(err)}')
+                progress.advance(1)
+        except BaseException:   # a stop signal (or a bug): no worker may outlive the temporary directory
+            _stop_workers(pool)
+            raise
+    return results
 
 
 def _main_batch(bags: list[Path], out: Path, tmp: Path, args: argparse.Namespace, progress_on: bool) -> int:
@@ -1212,53 +1653,51 @@ def _main_batch(bags: list[Path], out: Path, tmp: Path, args: argparse.Namespace
     names = _unique_names(bags)
     jobs = [_Job(str(b), n, str(work / n), args.params, args.storage, args.with_inputs)
             for b, n in zip(bags, names)]
-    results: dict[str, BagSummary] = {}
     progress = _Progress(f'{len(jobs)} bags', progress_on, unit='bags', total=len(jobs))
-    if args.jobs == 1:
-        for job in jobs:
-            results[job.name] = _run_job(job)
-            progress.advance(1)
-    else:
-        with ProcessPoolExecutor(max_workers=min(args.jobs, len(jobs)), initializer=_in_job_worker) as pool:
-            futures = {pool.submit(_run_job, job): job for job in jobs}
-            try:
-                for fut in as_completed(futures):
-                    job = futures[fut]
-                    try:
-                        results[job.name] = fut.result()
-                    except Exception as err:  # the worker process died
-                        shutil.rmtree(job.out_dir, ignore_errors=True)
-                        results[job.name] = BagSummary(job.name, 'failed',
-                                                       error=f'worker failed: {_one_line(err)}')
-                    progress.advance(1)
-            except KeyboardInterrupt:
-                pool.shutdown(wait=False, cancel_futures=True)
-                raise
+    results = _run_jobs(jobs, args.jobs, progress)
     progress.close()
     ordered = [results[j.name] for j in jobs]
     failed = [r for r in ordered if r.status != 'ok']
     if len(failed) == len(ordered):
         first = failed[0]
         return _fail(f'all {len(ordered)} bags failed; {first.bag}: {first.error}')
+    plot_note = ''
     try:
         with (work / 'summary.csv').open('w', newline='', encoding='utf-8') as f:
             w = csv.writer(f, lineterminator='\n')
             w.writerow(SUMMARY_HEADER)
             for r in ordered:
                 w.writerow(r.row())
-        plot_phase_portrait([(r.bag, r.steps) for r in ordered if r.status == 'ok'],
-                            work / 'phase_portrait.png', title=f'Toe-off states, {len(ordered) - len(failed)} bags')
+        plot_note = _plot_batch(ordered, work / 'phase_portrait.png', len(ordered) - len(failed))
+        _write_marker(work, bags, _params_used(bags, args.params))
         _install(work, out, args.force)
     except BallisticError as err:
         return _fail(str(err))
     except OSError as err:
+        _raise_if_stopping()
         return _fail(f'{out}: {err.strerror or err}')
     for r in failed:
         sys.stderr.write(f'{PROG}: {r.bag}: {r.error}\n')
+    for r in ordered:
+        for remark in r.remarks() if r.status == 'ok' else []:
+            _warn(f'{r.bag}: {remark}')
+    if plot_note:
+        _warn(plot_note)
     if not args.quiet:
         for r in ordered:
             print(r.line())
     return 2 if failed else 0
+
+
+def _plot_batch(ordered: Sequence[BagSummary], path: Path, n_ok: int) -> str:
+    """The phase portrait over all bags; '' or the note saying why it was not written (the rest stays)."""
+    try:
+        plot_phase_portrait([(r.bag, r.steps) for r in ordered if r.status == 'ok'], path,
+                            title=f'Toe-off states, {n_ok} bags')
+    except Exception as err:   # any plotting failure: summary.csv and every bag's outputs stay
+        path.unlink(missing_ok=True)
+        return f'phase_portrait.png (all bags) not written: plot failed: {type(err).__name__}: {_one_line(err)}'
+    return ''
 
 
 if __name__ == '__main__':

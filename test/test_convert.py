@@ -320,8 +320,8 @@ def test_several_bags_one_bad(tmp_path: Path) -> None:
     assert rc == 2
     lines = err.splitlines()
     assert len(lines) == 1 and lines[0].startswith('ballistic-convert: broken: ') and 'not a rosbag2' in lines[0]
-    assert sorted(p.name for p in out.iterdir()) == ['alice', 'alice-2', 'bob', 'phase_portrait.png',
-                                                     'summary.csv']
+    assert sorted(p.name for p in out.iterdir()) == ['.ballistic-convert', 'alice', 'alice-2', 'bob',
+                                                     'phase_portrait.png', 'summary.csv']
     for name in ('alice', 'alice-2', 'bob'):
         for f in ('steps.csv', 'events.csv', 'com.csv', 'quality.csv', 'phase_portrait.png'):
             assert (out / name / f).is_file()
@@ -529,10 +529,17 @@ def test_existing_out_is_never_touched_without_force(tmp_path: Path, small_bags:
     rc, _, err = _run(tmp_path / 'missing', '-o', out, '--force')
     assert rc == 1 and len(err.splitlines()) == 1
     assert (out / 'mine.txt').read_text() == 'keep me'
-    # --force with a good conversion: replaced
+    # --force with a good conversion: still untouched (not a directory ballistic-convert wrote)
+    rc, _, err = _run(small_bags['mcap'], '-o', out, '--force', '--quiet')
+    assert rc == 1 and 'not written by ballistic-convert' in err
+    assert sorted(p.name for p in out.iterdir()) == ['mine.txt']
+    # --force over an OUT it wrote: replaced
+    shutil.rmtree(out)
+    assert _run(small_bags['mcap'], '-o', out, '--quiet')[0] == 0
+    (out / 'steps.csv').write_text('old')
     rc, _, err = _run(small_bags['mcap'], '-o', out, '--force', '--quiet')
     assert rc == 0, err
-    assert not (out / 'mine.txt').exists() and (out / 'steps.csv').is_file()
+    assert (out / 'steps.csv').read_text() != 'old'
     assert not [p for p in tmp_path.iterdir() if p.name.startswith('.out.')]
 
 
@@ -645,8 +652,8 @@ def test_python_dash_m_entry_point(tmp_path: Path, small_bags: dict[str, Path]) 
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ''   # not a TTY: no progress line
     assert 'steps' in proc.stdout
-    assert sorted(p.name for p in out.iterdir()) == ['com.csv', 'derived', 'events.csv', 'phase_portrait.png',
-                                                     'quality.csv', 'steps.csv']
+    assert sorted(p.name for p in out.iterdir()) == ['.ballistic-convert', 'com.csv', 'derived', 'events.csv',
+                                                     'phase_portrait.png', 'quality.csv', 'steps.csv']
 
 
 # -------------------------------------------------------------------------------- bulk decoders
