@@ -412,3 +412,50 @@ def test_repeated_landmark_stamps_are_one_episode() -> None:
             issues += det.add(stamp, joints)[1]      # one repeat
     assert [i.key for i in issues] == ['kinematic:duplicate'] * 2
     assert issues[1].stamp_ns == frames[clean_until][0]
+
+
+# --------------------------------------------------------------------------------- live: the same stages
+def _stamps_shifted(jump_ns: int) -> Edit:
+    """Header stamps of every message logged at or after CUT_NS moved by jump_ns, log times kept: the
+    sensors' clock stepped, the recorder's did not (so a replay is paced as the original)."""
+    def edit(topic: str, log_ns: int, raw: bytes) -> Iterator[tuple[int, bytes]]:
+        yield log_ns, (raw if log_ns < CUT_NS else _restamped(raw, _header_stamp(raw) + jump_ns))
+    return edit
+
+
+@needs_demo
+def test_live_nodes_across_a_clock_jump_equal_offline(tmp_path: Path, find_executable: Callable[[str], Path],
+                                                      ros_env: dict[str, str]) -> None:
+    """The four nodes fed bags/demo whose header stamps jump 10^6 s in the middle (replayed at rate 1: the
+    log times do not jump): the same steps as the converter, the gap named once on /ballistic/warnings by
+    com_estimator and once by gait_events, and every node still running (before the fix com_estimator grew
+    to 542 MB publishing NaN, then died)."""
+    from live_helpers import NODES, Listener, Procs, wait_pipeline, wait_quiet
+
+    from ballistic_ros.demo import input_topics
+    jump_ns = 10**6 * NS_PER_S
+    bag = _copy_demo(tmp_path / 'stamps_jump', _stamps_shifted(jump_ns))
+    params = convert.params_beside(bag)
+    offline = [s.values() for s in convert.convert_steps(bag)]
+    assert [s for s in offline if int(s['toe_off_time'].split('.')[0]) > jump_ns // NS_PER_S]
+    procs = Procs(find_executable, ros_env, tmp_path / 'logs')
+    listener = Listener()
+    try:
+        nodes = list(procs.start_nodes(params).values())
+        wait_pipeline(listener, nodes)
+        player = procs.start('bag_play', str(bag), '--wait-subscribers', '1', '--topics',
+                             *input_topics(bag, params))
+        assert player.popen.wait(120.0) == 0, procs.dump()
+        listener.wait_steps(len(offline), timeout=15.0)
+        wait_quiet(lambda: len(listener.steps), quiet=0.4, timeout=5.0)
+        assert listener.steps == offline, procs.dump()
+        messages = [(w[1], w[2]) for w in listener.warnings]
+        assert len([m for m in messages if m[0].endswith('com_estimator') and 'no marker frames' in m[1]]) == 1, \
+            messages
+        assert len([m for m in messages if m[0].endswith('gait_events') and 'jumped forward' in m[1]]) == 1, \
+            messages
+        dead = [p.name for p in procs.procs if p.name in NODES and not p.alive()]
+        assert not dead, procs.dump()
+    finally:
+        listener.close()
+        procs.stop_all()
