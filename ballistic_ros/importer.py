@@ -1,7 +1,7 @@
 """ballistic-import: a lab recording (C3D, or TRC + MOT) -> a rosbag2 bag following the input contract.
 
     ballistic-import FILE -o BAG [--marker-set NAME] [--storage mcap|sqlite3] [--mass KG] [--height M]
-                     [--grf MOT] [--force]
+                     [--grf MOT] [--force] [--allow-truncated]
 
 Writes BAG (a rosbag2 directory) and BAG.yaml (a ROS 2 params file for ballistic-convert / the nodes):
 
@@ -50,6 +50,25 @@ Axes: C3D points are taken as z up unless POINT:Y_SCREEN says +Y (then rotated l
 are Y up (OpenSim) unless ``--trc-up z``. Y-up data are rotated to z up by (x, y, z) = (X, -Z, Y), a
 +90 deg rotation about X (right-handed, forward axis kept). Errors are one line on stderr with exit
 status 2 and leave nothing behind (the bag is written to a temporary directory and renamed).
+
+Damaged files (a wrong number is worse than none; every warning is also a ``# warning:`` comment at
+the top of BAG.yaml):
+
+- Truncated: a C3D holding fewer complete frames than it declares (POINT:FRAMES, or POINT:LONG_FRAMES /
+  TRIAL:ACTUAL_*_FIELD at the 16-bit limit, else the header range; read from the file's bytes, since
+  ezc3d rewrites them to what it read), a TRC with fewer complete rows than NumFrames, or a MOT with
+  fewer than nRows/datarows (a last row short of fields is not complete, nor one without its line break
+  in a file short of rows): refused, ``truncated: N of M frames``. ``--allow-truncated`` imports the N
+  complete frames, warned.
+- Corrupt C3D samples: a marker coordinate infinite or beyond MAX_COORD_M sends every marker of its
+  frame as missing (the neighbouring bytes may decode to plausible numbers); a plate sample not finite
+  or beyond MAX_FORCE_N / MAX_MOMENT_NM is NaN, and a contact within the write margin of one (with the
+  same foot's contacts on other plates meanwhile) is not written. Warned with the counts.
+- Damaged TRC rows (fewer fields than 2 + 3 x NumMarkers, a field count unlike the other rows, a
+  non-number, no Frame#/Time, an implausible coordinate): every marker of that frame missing, warned
+  with the line numbers. Rows lost, repeated or out of order (Frame# out of step) are refused: every
+  later frame would be stamped one frame off. Damaged MOT rows are refused with their line (the loads
+  are written whole, with no room for a hole).
 """
 from __future__ import annotations
 
@@ -94,6 +113,8 @@ SHARED_FRACTION = 0.2     # other foot nearest the COP in more than this share o
 MAX_COORD_M = 50.0        # |marker coordinate|: far beyond any optical capture volume (a few to tens of m)
 MAX_FORCE_N = 20_000.0    # |plate force|: 20 body weights of a 100 kg subject (a jump landing peaks near 10)
 MAX_MOMENT_NM = MAX_FORCE_N * 1.0   # |plate moment|: that force 1 m from the sensor, beyond any plate's edge
+SUBJECT_MASS_KG = (1.0, 500.0)   # accepted body mass: a newborn to beyond the heaviest people recorded
+SUBJECT_HEIGHT_M = (0.5, 2.5)    # accepted height: a newborn to beyond the tallest people recorded
 # C3D layout (c3d.org, "The C3D file format"): 512-byte blocks; byte 2 of the header is 0x50; byte 4 of
 # the parameter section names the processor (number format) that wrote the file.
 C3D_BLOCK = 512
@@ -1220,6 +1241,10 @@ def run_import(file: Path, out: Path, marker_set: str | None = None, storage: st
     if not trial.mass_kg or not trial.height_m:
         what = " and ".join(w for w, v in (("mass", trial.mass_kg), ("height", trial.height_m)) if not v)
         raise ImportFailed(f"{file.name} has no subject {what}: pass --mass KG --height M")
+    for what, value, (lo, hi), flag in (("body mass", trial.mass_kg, SUBJECT_MASS_KG, "--mass KG"),
+                                        ("height", trial.height_m, SUBJECT_HEIGHT_M, "--height M")):
+        if not (math.isfinite(value) and lo <= value <= hi):   # a corrupt PROCESSING group, say
+            raise ImportFailed(f"{file.name}: subject {what} {value:g} is outside {lo:g}-{hi:g}: pass {flag}")
     name = choose_marker_set(trial, marker_set)
     names, _ = needed_markers(name)
     absent = [m for m in names if m not in trial.labels]
@@ -1304,7 +1329,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Iterable[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(list(argv) if argv is not None else None)
-    for key, lo, hi in (("mass", 1.0, 500.0), ("height", 0.5, 2.5)):
+    for key, (lo, hi) in (("mass", SUBJECT_MASS_KG), ("height", SUBJECT_HEIGHT_M)):
         v = getattr(args, key)
         if v is not None and not (math.isfinite(v) and lo <= v <= hi):
             print(f"{PROG}: error: --{key} must be in {lo:g}-{hi:g}, got {v:g}", file=sys.stderr)

@@ -157,6 +157,20 @@ def test_c3d_cut_in_its_parameter_section_refused(tmp_path: Path, capsys: pytest
         assert_refused(code, err, bag, f"truncated: 0 of {FRAMES} frames; nothing to import")
 
 
+def test_refusal_keeps_the_bag_it_was_asked_to_replace(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    src = tmp_path / "walk.c3d"
+    write_synthetic_c3d(src)
+    bag = tmp_path / "bag"
+    code, err = run(capsys, src, "-o", bag, *SUBJECT)
+    assert code == 0, err
+    before = {p.name: p.read_bytes() for p in [*bag.iterdir(), importer.params_path(bag)]}
+    damaged = tmp_path / "cut.c3d"
+    damaged.write_bytes(src.read_bytes()[:len(src.read_bytes()) // 2])
+    code, err = run(capsys, damaged, "-o", bag, *SUBJECT, "--force")
+    assert code == 2 and "truncated" in err
+    assert {p.name: p.read_bytes() for p in [*bag.iterdir(), importer.params_path(bag)]} == before
+
+
 def test_intact_c3d_is_not_reported(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     src = tmp_path / "walk.c3d"
     xyz = write_synthetic_c3d(src)
@@ -241,6 +255,22 @@ def test_every_frame_implausible_is_refused(tmp_path: Path, capsys: pytest.Captu
     bag = tmp_path / "bag"
     code, err = run(capsys, src, "-o", bag, *SUBJECT)
     assert_refused(code, err, bag, "301 of 301 marker frames hold implausible coordinates", "nothing plausible")
+
+
+def test_corrupt_subject_mass_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    ezc3d = pytest.importorskip("ezc3d")
+    src = tmp_path / "walk.c3d"
+    write_synthetic_c3d(src)
+    c = ezc3d.c3d(str(src))
+    c.add_parameter("PROCESSING", "Bodymass", [3.2e12])       # random bytes over the float of 70 kg
+    c.add_parameter("PROCESSING", "Height", [1750.0])
+    c.write(str(src))
+    bag = tmp_path / "bag"
+    code, err = run(capsys, src, "-o", bag, "--marker-set", "sagittal14")
+    assert_refused(code, err, bag, "subject body mass 3.2e+12 is outside 1-500: pass --mass KG")
+    code, err = run(capsys, src, "-o", bag, "--marker-set", "sagittal14", "--mass", "70")
+    assert code == 0, err
+    assert load_config([str(importer.params_path(bag))]).body_mass_kg == 70.0
 
 
 def _plate_c3d(channels: np.ndarray) -> tuple[dict[str, Any], dict[str, Any]]:
