@@ -381,7 +381,8 @@ def _declared_frames(params: Mapping[tuple[str, str], list[float]], first: int, 
         if long_frames and math.isfinite(long_frames[0]) and long_frames[0] > 0:
             n = int(long_frames[0])
         elif a and b and len(a) >= 2 and len(b) >= 2:
-            n = int(b[0] + 65536 * b[1]) - int(a[0] + 65536 * a[1]) + 1
+            word = UINT16_FULL + 1     # each field is a 32-bit count stored as (low, high) 16-bit words
+            n = int(b[0] + word * b[1]) - int(a[0] + word * a[1]) + 1
     return n if n > 0 else max(0, last - first + 1)
 
 
@@ -409,8 +410,8 @@ def c3d_layout(path: Path) -> C3dLayout | None:
     (data_block,) = struct.unpack_from(end + "H", head, 16)
     params = c3d_raw_parameters(params_bytes, 0, proc)
     start = params.get(("POINT", "DATA_START"))
-    if start and start[0] >= 1:
-        data_block = int(start[0])
+    if start and start[0] >= 1:          # header and parameter disagreeing: the earlier start, never a false cut
+        data_block = min(int(start[0]), data_block) if data_block >= 1 else int(start[0])
     word = 4 if scale < 0 else 2          # a negative scale factor marks float data (c3d.org)
     return C3dLayout(_declared_frames(params, first, last), (max(1, data_block) - 1) * C3D_BLOCK,
                      (4 * points + analog_per_frame) * word, size)
@@ -635,10 +636,11 @@ def read_c3d(path: Path, allow_truncated: bool = False) -> Trial:
     n_read = points.shape[2]
     truncated = None
     if layout is not None:
-        complete = min(n_read, layout.complete_frames)
+        # all declared frames read: ezc3d found their bytes; else only frames whose every byte is there
+        complete = n_read if n_read >= layout.declared_frames else min(n_read, layout.complete_frames)
         if complete < layout.declared_frames <= layout.complete_frames:
-            raise ImportFailed(f"{path.name}: the C3D reader returned {n_read} of the {layout.declared_frames} "
-                               "frames the file holds; not imported")
+            raise ImportFailed(f"{path.name}: the C3D reader (ezc3d) returned only {n_read} of the "
+                               f"{layout.declared_frames} frames the file holds; not imported")
         truncated = check_truncation(path, complete, layout.declared_frames, allow_truncated)
         points = points[:, :, :complete]
     if points.shape[2] == 0:
@@ -823,6 +825,7 @@ def read_trc(path: Path, grf: Path | None = None, up: str = "y", allow_truncated
     cut = bool(rows) and last_row_cut(len(rows[-1][1]), width, text.endswith(("\n", "\r")), len(rows), num_frames)
     complete = len(rows) - cut
     if not complete:
+        check_truncation(path, 0, num_frames or 0, allow_truncated)
         raise ImportFailed(f"{path}: TRC has no data rows")
     data, times, frames, damaged = _parse_trc_rows(rows[:complete], [col for _, col in names], width, scale)
     check_frame_numbers(path, list(zip([line for line, _ in rows[:complete]], frames.tolist())))

@@ -171,6 +171,43 @@ def test_refusal_keeps_the_bag_it_was_asked_to_replace(tmp_path: Path, capsys: p
     assert {p.name: p.read_bytes() for p in [*bag.iterdir(), importer.params_path(bag)]} == before
 
 
+def test_long_c3d_not_silently_shortened(tmp_path: Path) -> None:
+    ezc3d = pytest.importorskip("ezc3d")
+    frames = 70_000                          # > 65535: 11.7 min at 100 Hz, a long treadmill session
+    c = ezc3d.c3d()
+    c["parameters"]["POINT"]["RATE"]["value"] = [RATE]
+    c["parameters"]["POINT"]["LABELS"]["value"] = ["A"]
+    c["data"]["points"] = np.ones((4, 1, frames))
+    c.add_parameter("POINT", "LONG_FRAMES", [float(frames)])   # c3d.org: the count beyond 16 bits
+    src = tmp_path / "long.c3d"
+    c.write(str(src))
+    if ezc3d.c3d(str(src))["data"]["points"].shape[2] == frames:
+        pytest.skip("this ezc3d reads every frame of a long file")
+    with pytest.raises(importer.ImportFailed, match=f"returned only 65535 of the {frames} frames the file holds"):
+        importer.read_c3d(src)
+
+
+def test_declared_frame_count_rules() -> None:
+    declared = importer._declared_frames
+    assert declared({("POINT", "FRAMES"): [315.0]}, 148, 462) == 315
+    assert declared({}, 148, 462) == 315                                          # the header range
+    assert declared({("POINT", "FRAMES"): [65535.0], ("POINT", "LONG_FRAMES"): [70000.0]}, 1, 65535) == 70000
+    trial = {("TRIAL", "ACTUAL_START_FIELD"): [1.0, 0.0], ("TRIAL", "ACTUAL_END_FIELD"): [4464.0, 1.0]}
+    assert declared({("POINT", "FRAMES"): [65535.0], **trial}, 1, 65535) == 70000   # (low, high) words
+
+
+@needs_data
+def test_real_c3d_files_are_not_reported() -> None:
+    files = sorted(DATA.glob("*/*.c3d"))
+    assert files
+    for path in files:
+        trial = importer.read_c3d(path)
+        layout = importer.c3d_layout(path)
+        assert layout is not None and layout.declared_frames == trial.markers.shape[0] <= layout.complete_frames
+        assert trial.truncated is None and trial.implausible is not None and not trial.implausible.any(), path.name
+        assert all(p.implausible is None for p in trial.plates) and not any("implausible" in n for n in trial.notes)
+
+
 def test_intact_c3d_is_not_reported(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     src = tmp_path / "walk.c3d"
     xyz = write_synthetic_c3d(src)
