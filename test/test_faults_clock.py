@@ -459,3 +459,25 @@ def test_live_nodes_across_a_clock_jump_equal_offline(tmp_path: Path, find_execu
     finally:
         listener.close()
         procs.stop_all()
+
+
+# ----------------------------------------------------------------- live: the merge in front of the stage
+def test_merge_buffer_stays_bounded_when_one_clock_steps_ahead() -> None:
+    """In the gait_events node a StampMerge puts the inputs in stamp order. One load topic's clock steps
+    10^6 s ahead while the other keeps its own (it never falls quiet): its samples are released after at most
+    MAX_WAIT_S of wall time instead of piling up for ever (before the fix: every one of them stayed)."""
+    from ballistic_ros.core.stream_merge import MAX_WAIT_S, StampMerge
+    merge = StampMerge(['a', 'b'], patience_s=0.5)
+    jump_ns = 10**6 * NS_PER_S
+    period_ns = 2_000_000                     # 500 Hz, arriving in real time
+    released: dict[str, int] = {'a': 0, 'b': 0}
+    most = 0
+    for k in range(20_000):                   # 40 s
+        now = k * period_ns / NS_PER_S
+        for stream, stamp in (('a', k * period_ns), ('b', k * period_ns + (jump_ns if k >= 1000 else 0))):
+            for s, _t, _p in merge.push(stream, stamp, None, now):
+                released[s] += 1
+        most = max(most, merge.buffered)
+    assert most <= MAX_WAIT_S * NS_PER_S / period_ns + 2   # at most MAX_WAIT_S of the stepped stream waits
+    assert released['b'] >= 20_000 - (MAX_WAIT_S * NS_PER_S / period_ns) - 2
+    assert released['a'] >= 20_000 - 2
