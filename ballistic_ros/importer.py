@@ -589,9 +589,10 @@ def _plates_from_c3d(c3d: Any, params: Mapping[str, Any], point_scale: float, y_
         if y_up:
             cm = y_up_to_z_up(cm)
         bad = implausible_wrench(np.column_stack([raw[:, :3], raw[:, 3:6] * moment_scale]))
+        why = (f"not finite, |F| > {MAX_FORCE_N / 1000:g} kN or |M| > {MAX_MOMENT_NM / 1000:g} kN m: a corrupt "
+               "file, or wrong ANALOG:UNITS?")
         if bad.size and bad.all():
-            notes.append(f"force plate {i + 1}: all {bad.size} samples implausible (not finite, |F| > "
-                         f"{MAX_FORCE_N / 1000:g} kN or |M| > {MAX_MOMENT_NM / 1000:g} kN m; a corrupt file?); ignored")
+            notes.append(f"force plate {i + 1}: all {bad.size} samples implausible ({why}); ignored")
             continue
         raw = raw.copy()
         raw[bad] = np.nan
@@ -601,9 +602,8 @@ def _plates_from_c3d(c3d: Any, params: Mapping[str, Any], point_scale: float, y_
             force = -force
             flipped = True
         if bad.any():
-            notes.append(f"force plate {i + 1}: {int(bad.sum())} of {bad.size} samples implausible (not finite, "
-                         f"|F| > {MAX_FORCE_N / 1000:g} kN or |M| > {MAX_MOMENT_NM / 1000:g} kN m; a corrupt "
-                         f"file?): its contacts within {WINDOW_MARGIN_S:g} s of them are not used")
+            notes.append(f"force plate {i + 1}: {int(bad.sum())} of {bad.size} samples implausible ({why}): its "
+                         f"contacts within {WINDOW_MARGIN_S:g} s of them are not used")
         plates.append(Plate(i, kind, rate, t0, force, cop, cm, flipped, bad if bad.any() else None))
     return plates
 

@@ -340,6 +340,13 @@ def test_corrupt_force_samples_marked_and_not_flipping_the_plate() -> None:
     good = np.setdiff1d(np.arange(s), bad)
     np.testing.assert_allclose(plate.load[good], load[good], atol=1e-9)
     assert notes and "4 of 2000 samples implausible" in notes[0]
+    # a moment channel of 30e6 throughout, its unit N m: 30000 kN m in every sample, the plate is not used
+    steady = np.zeros((6, s))
+    steady[4] = 3e7
+    c3d, params = _plate_c3d(steady)
+    params["ANALOG"]["UNITS"] = {"value": ["N", "N", "N", "Nm", "Nm", "Nm"]}
+    assert importer._plates_from_c3d(c3d, params, 1e-3, False, notes) == []
+    assert "all 2000 samples implausible" in notes[-1] and "wrong ANALOG:UNITS?" in notes[-1]
 
 
 def test_contacts_near_corrupt_samples_not_used() -> None:
