@@ -36,8 +36,9 @@ Documented choices
   for refined heel contacts). ``watermark_ns``: no event emitted later will have a stamp <= it.
 - Stamps: a repeated stamp drops the frame (WARN once per episode; the episode ends after
   ``REPEAT_EPISODE_S`` of frames without a repeat, so a source that sends every frame twice is one
-  warning, not one per frame); a stamp going backwards resets the detector (WARN). flush() confirms nothing (as the load detector: live nodes never see the end of
-  a stream, so live and offline agree): held events are dropped and the detector resets.
+  warning, not one per frame); a stamp going backwards resets the detector (WARN). flush() confirms
+  nothing (as the load detector: live nodes never see the end of a stream, so live and offline agree):
+  held events are dropped and the detector resets.
 """
 from __future__ import annotations
 

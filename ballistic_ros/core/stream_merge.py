@@ -15,8 +15,9 @@ stream that has stopped: at most patience_s of wall time, after which the stage'
 over. And no sample waits longer than ``max_wait_s`` of wall time (default :data:`MAX_WAIT_S`): while one
 has, the lowest samples are released. That bounds the buffer when streams deliver on clocks that
 disagree (one sensor's clock stepped forward: its samples are ahead of every other stream's forever, and
-the others never fall quiet); the stage then sees the jump and reports it. Per stream the order of arrival is kept (a stamp going backwards, e.g. a bag loop, first releases
-everything buffered, then goes on: the stage's reset handles it). Ties between streams go in the order of
+the others never fall quiet); the stage then sees the jump and reports it. Per stream the order of arrival
+is kept (a stamp going backwards, e.g. a bag loop, first releases everything buffered, then goes on: the
+stage's reset handles it). Ties between streams go in the order of
 ``streams`` (the stage's output does not depend on it). Wall time is passed in by the caller (seconds, any
 monotonic clock), so the merge is deterministic and testable.
 """
