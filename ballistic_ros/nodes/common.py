@@ -3,16 +3,18 @@
 Every node is a small :class:`BallisticNode` subclass: it decodes raw CDR input with
 :mod:`ballistic_ros.wire`, feeds one core stage and publishes the encoded records. This module holds what
 they share: the Config built from the node's ROS parameters, QoS profiles, the warnings publisher,
-once-per-episode reporting, a wall-clock stale-input watchdog, and :func:`run_node`.
+once-per-episode reporting, wall-clock watchdogs (stale and never-started inputs), the handling of faults
+and :func:`run_node`.
 
 Parameters
-    Every parameter given to the node (``--ros-args --params-file FILE``, ``-p name:=value``; the
-    ``/**`` section and the node's own section) is declared (dynamic typing) and passed, flat, as
+    Every parameter given to the node (``--ros-args --params-file FILE``, whose only section is ``/**``,
+    see "Parameters files" below; ``-p name:=value``) is declared (dynamic typing) and passed, flat, as
     ``overrides`` to :func:`ballistic_ros.core.config.load_config`, which overlays the packaged
     ``config/ballistic.yaml`` and the marker-set file, so the nodes and the offline tools resolve the same
-    Config. An empty YAML list (``[]``) reaches rclpy as an unset parameter and is read as ``[]``. An invalid
-    configuration makes the node refuse to start: one line ``invalid parameter <name>: <why>`` on stderr
-    (rclpy logger, level ERROR) and exit status 2. ``use_sim_time`` is left to rclpy: data time always
+    Config (validated by the same :func:`~ballistic_ros.core.config.resolve`). An empty YAML list (``[]``)
+    reaches rclpy as an unset parameter and is read as ``[]``. An invalid configuration makes the node
+    refuse to start: one line ``invalid parameter <name>: <why>`` on stderr (rclpy logger, level ERROR) and
+    exit status 2. ``use_sim_time`` is left to rclpy: data time always
     comes from the header stamps, never from the node clock.
 
 QoS (names are the ``topics.*`` defaults, remapping applies on top)
@@ -168,14 +170,8 @@ WARNINGS_QOS = qos(WARNINGS_DEPTH, transient_local=True)
 
 
 def input_qos(cfg: Config) -> QoSProfile:
-    """Sensor-input QoS from ``topics.input_reliability`` / ``topics.input_depth`` (validated)."""
-    rel = cfg.topics.get('input_reliability', 'reliable')
-    if rel not in ('reliable', 'best_effort'):
-        raise ConfigError(f"topics.input_reliability: expected reliable or best_effort, got {rel!r}")
-    depth = cfg.topics.get('input_depth', DEFAULT_INPUT_DEPTH)
-    if isinstance(depth, bool) or not isinstance(depth, int) or depth < 0:
-        raise ConfigError(f'topics.input_depth: expected an integer >= 0 (0 = keep all), got {depth!r}')
-    return qos(depth, reliable=rel == 'reliable')
+    """Sensor-input QoS from ``topics.input_reliability`` / ``topics.input_depth`` (validated by resolve())."""
+    return qos(int(cfg.topics['input_depth']), reliable=cfg.topics['input_reliability'] == 'reliable')
 
 
 def _plain(value: Any) -> Any:
@@ -263,10 +259,7 @@ class BallisticNode(Node):
         self.cfg = self._load_config()
         self.subject_id = self.cfg.subject_id
         self.topics = self.cfg.topics
-        try:
-            self.input_qos = input_qos(self.cfg)
-        except ConfigError as err:
-            raise StartupError(config_error_line(err)) from None
+        self.input_qos = input_qos(self.cfg)
         self._open: set[str] = set()
         self._watches: dict[str, _Watch] = {}
         self._connections: list[list[Any]] = []  # [subscription, matched publishers]

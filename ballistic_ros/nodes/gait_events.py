@@ -20,7 +20,10 @@ Every event the stage releases is published on ``/ballistic/gait_events`` (``wir
 DiagnosticArray with one status 'ballistic_ros/gait_event', values time/foot/kind/source, header stamp =
 event time). Silent load sensors, repeated or backwards stamps are the stage's reports; a load topic silent
 for 0.5 s of wall time after having flowed is the node's stale-input warning (topics stopping together
-make one warning).
+make one warning); a load topic that has delivered nothing 3 s (wall time) after the node's first input
+message is reported once, naming it and what the graph shows (no publisher, or a publisher of another
+message type). A sample the stage finds malformed is dropped with a warning; any other exception stops the
+node (nodes/common.py, "Faults and exit statuses").
 """
 from __future__ import annotations
 

@@ -1,8 +1,9 @@
 """``monitor``: the four ballistic_ros nodes in one process, on one executor.
 
 marker_ingest, com_estimator, gait_events and checker, exactly as the separate executables (same node names,
-parameters, topics and QoS, so a params file's ``<node_name>:`` sections still apply), spun by one
-EventsExecutor (see nodes/common.py). One process instead of four: less CPU and memory, one thing to start.
+parameters, topics and QoS), spun by one EventsExecutor (see nodes/common.py). One process instead of four:
+less CPU and memory, one thing to start. The first fault in any of the four ends the process (exit status 1,
+or 2 for a parameter found invalid once the marker rate is known), as it ends a separate node.
 """
 from __future__ import annotations
 
