@@ -68,7 +68,7 @@ Failure behaviour: everything is written into a temporary directory beside OUT (
 Refused, before anything is touched: an OUT that is, contains or lies inside an input (a bag or a params
 file; real paths), the current directory or one of its parents, a mount point. An existing OUT is never
 touched unless ``--force``, and ``--force`` replaces only a directory this tool wrote (it holds
-``.ballistic-convert``), and only after the new output is complete. On failure: no OUT (an existing one
+``.ballistic-convert``, and nothing that file does not list), and only after the new output is complete. On failure: no OUT (an existing one
 untouched), one line ``ballistic-convert: <reason>`` on stderr, exit status 1. A stop signal (SIGINT,
 SIGTERM, SIGHUP, SIGQUIT; one ignored at the start stays ignored) removes the temporary directory, stops
 the reader and worker processes, prints ``ballistic-convert: stopped by SIG...: no output written`` and
@@ -1352,8 +1352,9 @@ def _stop_workers(pool: ProcessPoolExecutor) -> None:
 
 # ------------------------------------------------------------------------------------ the output directory
 #: The file ballistic-convert writes into every output directory (OUT, and each OUT/<bag> of a batch):
-#: ``tool: ballistic-convert``, ``version:``, ``written:`` (UTC) and one ``input:``/``params:`` line per input
-#: file (real paths). --force replaces an existing OUT only if it holds this file: only what the tool wrote.
+#: ``tool: ballistic-convert``, ``version:``, ``written:`` (UTC), one ``input:``/``params:`` line per input
+#: file (real paths) and one ``entry:`` line per file or folder it wrote there. --force replaces an existing
+#: OUT only if it holds this file and nothing the file does not list: only what the tool wrote.
 MARKER_FILE = '.ballistic-convert'
 _MARKER_FIRST_LINE = f'tool: {PROG}'
 #: In each temporary directory beside OUT: ``<host> <pid> <process start>`` of the run that made it, so that
@@ -1378,23 +1379,48 @@ def _params_used(bags: Sequence[Path], params: str | None) -> list[Path]:
 
 
 def _write_marker(directory: Path, bags: Sequence[Path], params: Sequence[Path]) -> None:
-    """Mark a directory as written by this tool (see MARKER_FILE)."""
+    """Mark a finished directory as written by this tool (see MARKER_FILE), listing what it holds."""
     lines = [_MARKER_FIRST_LINE, f'version: {_version()}',
              f'written: {time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}',
-             *(f'input: {os.path.realpath(b)}' for b in bags), *(f'params: {os.path.realpath(p)}' for p in params)]
+             *(f'input: {os.path.realpath(b)}' for b in bags), *(f'params: {os.path.realpath(p)}' for p in params),
+             *(f'entry: {name}' for name in sorted(os.listdir(directory)) if '\n' not in name)]
     (directory / MARKER_FILE).write_text('\n'.join(lines) + '\n', encoding='utf-8')
 
 
-def _written_by_us(directory: Path) -> bool:
-    """Does a directory hold this tool's marker file (a regular file whose first line names the tool)?"""
+def _marker_entries(directory: Path) -> set[str] | None:
+    """The entries a directory's marker file lists, or None when it holds no marker of this tool (none,
+    a symlink, a first line not naming the tool)."""
     marker = directory / MARKER_FILE
     if marker.is_symlink() or not marker.is_file():
-        return False
+        return None
     try:
-        with marker.open(encoding='utf-8', errors='replace') as f:
-            return f.readline().rstrip('\n') == _MARKER_FIRST_LINE
+        lines = marker.read_text(encoding='utf-8', errors='replace').splitlines()
     except OSError:
-        return False
+        return None
+    if not lines or lines[0] != _MARKER_FIRST_LINE:
+        return None
+    return {ln[len('entry: '):] for ln in lines if ln.startswith('entry: ')}
+
+
+def _written_by_us(directory: Path) -> bool:
+    """Does a directory hold this tool's marker file?"""
+    return _marker_entries(directory) is not None
+
+
+def _foreign_entries(directory: Path) -> list[str]:
+    """What a directory this tool wrote holds that the tool did not write (added by the user since), also
+    in its marked subdirectories (the bags of a batch)."""
+    entries = _marker_entries(directory) or set()
+    try:
+        names = sorted(os.listdir(directory))
+    except OSError:
+        return []
+    foreign = [n for n in names if n != MARKER_FILE and n not in entries]
+    for name in names:
+        sub = directory / name
+        if name in entries and not sub.is_symlink() and sub.is_dir() and _written_by_us(sub):
+            foreign += [f'{name}/{inner}' for inner in _foreign_entries(sub)]
+    return foreign
 
 
 def _inside(path: str, parent: str) -> bool:
@@ -1406,7 +1432,7 @@ def _refusal(out: Path, inputs: Sequence[Path], force: bool) -> str | None:
     """Why OUT must not be written, or None. Refused: OUT that is, contains or lies inside an input (a bag,
     a params file; real paths, symlinks resolved), the current directory or one of its parents, a mount
     point; an existing OUT without --force; with --force, an existing OUT that is not a directory this
-    tool wrote (a symlink, a file, a directory without MARKER_FILE)."""
+    tool wrote (a symlink, a file, a directory without MARKER_FILE or holding files it does not list)."""
     real = os.path.realpath(out)
     for item in inputs:
         item_real = os.path.realpath(item)
@@ -1437,6 +1463,10 @@ def _refusal_to_replace(out: Path) -> str | None:
     if not _written_by_us(out):
         return (f'{out} exists and was not written by {PROG} (no {MARKER_FILE} in it): not replaced; move it '
                 f'away or choose another OUT')
+    foreign = _foreign_entries(out)
+    if foreign:
+        listed = ', '.join(foreign[:3]) + (f' and {len(foreign) - 3} more' if len(foreign) > 3 else '')
+        return f'{out} holds files {PROG} did not write ({listed}): not replaced; move them away first'
     return None
 
 
@@ -1512,7 +1542,8 @@ def _sweep_stale(parent: Path, out: Path) -> None:
         if path.name.startswith(prefixes[1]) and not _written_by_us(out):
             _warn(f'{path} holds the previous {out.name} of an interrupted --force run: left in place')
             continue
-        shutil.rmtree(path, ignore_errors=True)
+        with _signals_held():   # never half removed: its owner file gone, the rest left for good
+            shutil.rmtree(path, ignore_errors=True)
         removed.append(path.name)
     if removed:
         _warn(f'removed {len(removed)} temporary folder(s) of interrupted runs: {", ".join(sorted(removed))}')

@@ -20,6 +20,7 @@ import os
 import shutil
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import textwrap
@@ -207,6 +208,12 @@ def test_force_replaces_only_what_the_tool_wrote(tmp_path: Path) -> None:
     assert marker[0] == 'tool: ballistic-convert'
     assert f'input: {os.path.realpath(bag)}' in marker
     assert f'params: {os.path.realpath(tmp_path / "trial.yaml")}' in marker
+    assert 'entry: steps.csv' in marker and 'entry: derived' in marker
+    # a file the user added since: not replaced
+    (out / 'my_analysis.py').write_text('import numpy\n')
+    line = _assert_refused(*_run(bag, '-o', out, '--force')[::2])
+    assert 'my_analysis.py' in line and (out / 'my_analysis.py').is_file()
+    (out / 'my_analysis.py').unlink()
     (out / 'steps.csv').write_text('stale\n')
     rc, _, err = _run(bag, '-o', out, '--force', '--quiet')
     assert rc == 0, err
@@ -229,6 +236,10 @@ def test_batch_refuses_the_same_outs(tmp_path: Path) -> None:
     assert rc == 0, err
     for d in (out, out / 'trial', out / 'trial2'):
         assert (d / convert.MARKER_FILE).read_text().startswith('tool: ballistic-convert\n')
+    (out / 'trial2' / 'plot.svg').write_text('<svg/>')   # the user's, in a bag's folder: not replaced
+    line = _assert_refused(*_run(session / 'trial', session / 'trial2', '-o', out, '--force')[::2])
+    assert 'trial2/plot.svg' in line
+    (out / 'trial2' / 'plot.svg').unlink()
     rc, _, err = _run(session / 'trial', session / 'trial2', '-o', out, '--force', '--quiet')
     assert rc == 0, err
     assert _hidden_leftovers(tmp_path) == []
@@ -340,6 +351,66 @@ def test_a_stop_signal_mid_run_leaves_nothing(tmp_path: Path, name: str) -> None
     assert not out.exists()
     assert _hidden_leftovers(tmp_path) == []
     _wait_for(lambda: all(_gone(pid) for pid in helpers), 'the reader process to end')
+
+
+def _long_demo(dst: Path, copies: int) -> Path:
+    """bags/demo repeated ``copies`` times back to back (stamps shifted by the bag's span each time)."""
+    msgs = list(bagio.iter_raw(DEMO))
+    period = msgs[-1][2] - msgs[0][2] + 10_000_000   # + one marker period
+    with bagio.open_writer(dst, 'mcap') as w:
+        for topic, typ in bagio.bag_topics(DEMO).items():
+            w.add_topic(topic, typ)
+        for k in range(copies):
+            for topic, _typ, log_ns, raw in msgs:
+                sec, nsec = struct.unpack_from('<iI', raw, 4)   # header.stamp, first in little-endian CDR
+                stamp = sec * 10 ** 9 + nsec + k * period
+                buf = bytearray(raw)
+                struct.pack_into('<iI', buf, 4, stamp // 10 ** 9, stamp % 10 ** 9)
+                w.write(topic, log_ns + k * period, bytes(buf))
+    shutil.copy(DEMO_PARAMS, dst.with_name(dst.name + '.yaml'))
+    return dst
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for stat in Path('/proc').glob('[0-9]*/stat'):
+        try:
+            fields = stat.read_text().rsplit(')', 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+def test_sigterm_on_a_long_real_conversion(tmp_path: Path) -> None:
+    """No hooks: a bag long enough for the reader process (over READER_PROCESS_MESSAGES messages),
+    SIGTERM once the conversion is writing."""
+    copies = convert.READER_PROCESS_MESSAGES // 18796 + 1   # bags/demo has 18796 messages
+    bag = _long_demo(tmp_path / 'long', copies)
+    out = tmp_path / 'out'
+    if not Path('/proc/self/stat').exists():
+        pytest.skip('needs /proc to find the reader process')
+    proc = subprocess.Popen([sys.executable, '-m', 'ballistic_ros.convert', str(bag), '-o', str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
+                            env={**os.environ, 'PYTHONPATH': str(REPO)})
+    try:
+        _wait_for(lambda: proc.poll() is not None or
+                  (bool(_children(proc.pid)) and any(tmp_path.glob('.out.tmp-*/out/derived'))),
+                  'the conversion to start')
+        readers = _children(proc.pid)
+        proc.send_signal(signal.SIGTERM)
+        _, stderr = proc.communicate(timeout=WAIT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    if proc.returncode == 0:
+        pytest.skip('the conversion ended before the signal came')
+    assert proc.returncode == 128 + signal.SIGTERM, stderr
+    assert stderr.splitlines()[-1] == 'ballistic-convert: stopped by SIGTERM: no output written'
+    assert not out.exists() and _hidden_leftovers(tmp_path) == []
+    _wait_for(lambda: all(_gone(pid) for pid in readers), 'the reader process to end')
 
 
 def test_a_stop_signal_stops_the_job_workers(tmp_path: Path) -> None:
