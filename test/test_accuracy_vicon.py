@@ -195,7 +195,7 @@ def test_whole_path_import_convert_steps(trials: dict[str, dict[str, Any]], tmp_
         assert [s.toe_off_ns for s in steps] == [e.stamp_ns for e in want], name
         assert all(s.holds and 3.0 <= s.omega <= 3.7 for s in steps), name
         approx = "; HAT approximated" if name.startswith("PiG_Motion3") else ""
-        assert all(("hat_approximated" in s.flags.split(";")) == approx for s in steps)
+        assert all(("hat_approximated" in s.flags.split(";")) == bool(approx) for s in steps)
         print(f"{name}: {len(steps)} steps (every annotated toe-off with a preceding double support), "
               f"omega {min(s.omega for s in steps):.2f}-{max(s.omega for s in steps):.2f} 1/s, energy "
               f"{min(s.energy for s in steps):.2f}-{max(s.energy for s in steps):.2f} J/kg, all hold{approx}")
