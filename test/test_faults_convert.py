@@ -313,7 +313,8 @@ def _stalled_run(ready: Path, args: list[str | Path], env: dict[str, str] | None
     ready.mkdir()
     proc = subprocess.Popen([sys.executable, '-c', _RUNNER, str(ready), *map(str, args)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
-                            env={**os.environ, 'PYTHONPATH': str(REPO), **(env or {})})
+                            env={**os.environ, 'PYTHONPATH': str(REPO), **(env or {})},
+                            start_new_session=True)   # its own process group, as a terminal's job
     try:
         _wait_for(lambda: proc.poll() is not None or
                   len([p for p in ready.iterdir() if p.name.isdigit()]) >= converting, 'the run to stall')
@@ -332,10 +333,19 @@ def _helper_pids(ready: Path, proc: subprocess.Popen[str]) -> list[int]:
 
 
 STOP_SIGNALS = [s for s in ('SIGTERM', 'SIGHUP', 'SIGINT', 'SIGQUIT') if hasattr(signal, s)]
+#: (signal, sent to the whole process group as a terminal does: Ctrl-C, a closed terminal)
+STOP_CASES = [(s, False) for s in STOP_SIGNALS] + [(s, True) for s in ('SIGINT', 'SIGHUP') if s in STOP_SIGNALS]
 
 
-@pytest.mark.parametrize('name', STOP_SIGNALS)
-def test_a_stop_signal_mid_run_leaves_nothing(tmp_path: Path, name: str) -> None:
+def _send(proc: subprocess.Popen[str], sig: int, group: bool) -> None:
+    if group:
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
+
+
+@pytest.mark.parametrize('name, group', STOP_CASES)
+def test_a_stop_signal_mid_run_leaves_nothing(tmp_path: Path, name: str, group: bool) -> None:
     bag = _copy_demo(tmp_path / 'trial')
     out = tmp_path / 'out'
     with _stalled_run(tmp_path / 'ready', [bag, '-o', out]) as proc:
@@ -343,7 +353,7 @@ def test_a_stop_signal_mid_run_leaves_nothing(tmp_path: Path, name: str) -> None
         assert helpers, 'no reader process started'
         assert len(_hidden_leftovers(tmp_path)) == 1   # the run's temporary folder, half written
         sig = getattr(signal, name)
-        proc.send_signal(sig)
+        _send(proc, sig, group)
         stdout, stderr = proc.communicate(timeout=WAIT_S)
     assert proc.returncode == 128 + sig, stderr
     assert stderr.splitlines() == [f'ballistic-convert: stopped by {name}: no output written'], stderr
@@ -413,16 +423,18 @@ def test_sigterm_on_a_long_real_conversion(tmp_path: Path) -> None:
     _wait_for(lambda: all(_gone(pid) for pid in readers), 'the reader process to end')
 
 
-def test_a_stop_signal_stops_the_job_workers(tmp_path: Path) -> None:
-    bags = [_copy_demo(tmp_path / 'in' / name) for name in ('alice', 'bob')]
+@pytest.mark.parametrize('name, group', [('SIGTERM', False), ('SIGINT', True)])
+def test_a_stop_signal_stops_the_job_workers(tmp_path: Path, name: str, group: bool) -> None:
+    bags = [_copy_demo(tmp_path / 'in' / bag_name) for bag_name in ('alice', 'bob')]
     out = tmp_path / 'out'
+    sig = getattr(signal, name)
     with _stalled_run(tmp_path / 'ready', [*bags, '-o', out, '--jobs', '2'], converting=2) as proc:
         workers = _helper_pids(tmp_path / 'ready', proc)
         assert len(workers) == 2
-        proc.send_signal(signal.SIGTERM)
+        _send(proc, sig, group)
         _, stderr = proc.communicate(timeout=WAIT_S)
-    assert proc.returncode == 128 + signal.SIGTERM, stderr
-    assert stderr.splitlines()[-1] == 'ballistic-convert: stopped by SIGTERM: no output written', stderr
+    assert proc.returncode == 128 + sig, stderr
+    assert stderr.splitlines() == [f'ballistic-convert: stopped by {name}: no output written'], stderr
     assert not out.exists() and _hidden_leftovers(tmp_path) == []
     assert all(_gone(pid) for pid in workers)
 
