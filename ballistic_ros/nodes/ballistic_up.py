@@ -160,6 +160,7 @@ class Supervisor:
         self.outputs: dict[str, _Output] = {}
         self.stopping = False
         self.failed: str | None = None
+        self.signalled: set[str] = set()
         self.stdout = stdout if stdout is not None else sys.stdout.buffer
         self.stderr = stderr if stderr is not None else sys.stderr.buffer
         self.env = env
@@ -204,10 +205,11 @@ class Supervisor:
         if self.stopping:
             return
         self.stopping = True
-        for p in self.procs.values():
+        for name, p in self.procs.items():
             if p.poll() is None:
                 try:
                     p.send_signal(signal.SIGINT)
+                    self.signalled.add(name)
                 except ProcessLookupError:
                     pass
 
@@ -232,7 +234,7 @@ class Supervisor:
                 p.wait()
             else:
                 if name != self.failed and p.returncode != 0:
-                    self.report_exit(name, p.returncode, ' when asked to stop')
+                    self.report_exit(name, p.returncode, ' when asked to stop' if name in self.signalled else '')
         if self.failed is not None:
             return 1
         return 0 if all(p.returncode == 0 for p in self.procs.values()) else 1
