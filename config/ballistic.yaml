@@ -25,6 +25,13 @@
       silence_s: 0.5         # a load sensor silent this long (data time) is reported
       baseline_s: 0.2        # unloaded-sensor offset: median over the last 0.2 s of swing
       kinematic_max_disagreement_s: 0.03
+    plausibility:            # samples that cannot be true are treated as missing (core/plausibility.py); 0 = off
+      max_abs_coordinate_m: 50.0   # capture volume: no lab's volume reaches 50 m from its origin
+      max_marker_speed_mps: 30.0   # above any human marker: a sprinter's swing foot peaks near 2 x 12.4 m/s
+      body_checks: true            # segment lengths and joint-centre distances vs height_m (bands in plausibility.py)
+      max_load_bw: 4.0             # a load sample above 4 x body weight is a spike (gait GRF peaks 1.2-1.5 BW walking, 2.5-3 BW running)
+      negative_load_bw: 0.25       # a load below -0.25 x body weight is a sign error (unloaded offsets are -15 to -30 N)
+      min_peak_load_bw: 0.3        # a foot whose load never reaches 0.3 x body weight: wrong body_mass_kg or load unit
     progression_axis: ""     # '' = detected per step (any heading); or +x -x +y -y, or a heading in degrees from +x towards +y
     treadmill_belt_speed_mps: 0.0  # m/s; 0 = overground. On a treadmill: the belt speed (com_xdot is relative to the belt)
     omega_mode: step         # step: omega per step | subject: running mean over the subject's steps (the study's one omega)

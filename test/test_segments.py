@@ -190,8 +190,9 @@ def test_mean_point_equals_numpy_mean_bit_for_bit(count: int) -> None:
 
 def test_coincident_segment_ends_give_nan_axes_not_warnings() -> None:
     """A segment whose two ends coincide (or whose length underflows) has a NaN axis, its COM stays the
-    point, the other segments are untouched, and a batch mixing such frames equals frame-by-frame."""
-    cfg = _cfg()
+    point, the other segments are untouched, and a batch mixing such frames equals frame-by-frame.
+    (The geometry itself: the plausibility gates, which would call such a segment missing, are off.)"""
+    cfg = _cfg(**{"plausibility.body_checks": False, "plausibility.max_marker_speed_mps": 0.0})
     model = SegmentModel(cfg)
     names = cfg.markers.markers
     base = _markers(cfg)

@@ -4,6 +4,12 @@ Segment COM = origin + com_fraction * (end - origin) (origin/end from the marker
 fractions from the anthropometric table); whole-body COM = mass-weighted mean of the
 segment COMs. Everything is linear in the markers for linear marker-set expressions, so
 filtering the COM equals computing it from filtered markers.
+
+Before the geometry, :meth:`SegmentModel.batch` (and :meth:`SegmentModel.frame`, a batch of one) passes
+the markers through the plausibility gates of core/plausibility.py: a marker outside the capture volume,
+faster than any human movement, or making a segment length or joint-centre distance impossible for the
+subject's height is treated as missing (reported once per episode). :meth:`SegmentModel.compute` is the
+bare geometry, without gates.
 """
 from __future__ import annotations
 
@@ -13,6 +19,7 @@ import numpy as np
 
 from .config import Config
 from .errors import InputError
+from .plausibility import EPISODE_QUIET_S, Failure, MarkerGate, MarkerLimits
 from .records import JOINT_NAMES, NS_PER_S, SEGMENT_NAMES, QualityIssue, SegmentFrame
 
 #: Long-axis direction per segment: +1 origin->end, -1 end->origin, chosen so the axis
@@ -97,9 +104,14 @@ class SegmentModel:
         self._com_fraction_col = self.com_fraction[:, None]
         self._axis_sign_col = self.axis_sign[:, None]
         self._missing_since: dict[str, int] = {}
-        self._reported: set[str] = set()
+        #: marker -> the last stamp it was missing in a reported (longer than the gap limit) episode
+        self._reported: dict[str, int] = {}
+        self._quiet_ns = int(round(EPISODE_QUIET_S * NS_PER_S))
         self._max_gap_ns = int(round(cfg.max_interpolate_s * NS_PER_S))
         self._last_stamp: int | None = None
+        #: The plausibility gates (ConfigError for a bad plausibility.* parameter).
+        self.gate = MarkerGate(self.markers, self._needed_idx,
+                               MarkerLimits.from_params(cfg.params, cfg.max_interpolate_s), cfg.height_m)
 
     @property
     def n_markers(self) -> int:
@@ -112,7 +124,14 @@ class SegmentModel:
 
     def _geometry(self, clean: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`compute` on markers already through clean_markers."""
-        pts = self.markers.evaluate_array(clean, self.cfg.subject_measurements)
+        return self._gather(self._points(clean))
+
+    def _points(self, clean: np.ndarray) -> np.ndarray:
+        """Every marker and marker-set point (..., R, 3) (MarkerSet.evaluate_array)."""
+        return self.markers.evaluate_array(clean, self.cfg.subject_measurements)
+
+    def _gather(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """seg_com, seg_axis, joints from the evaluated points."""
         origin = pts.take(self._origin_rows, axis=-2)
         vec = pts.take(self._end_rows, axis=-2) - origin
         seg_com = origin + self._com_fraction_col * vec
@@ -162,8 +181,19 @@ class SegmentModel:
             empty = np.zeros((0, len(SEGMENT_NAMES), 3))
             return SegmentBatch([], [], empty, empty.copy(), np.zeros((0, len(JOINT_NAMES), 3)))
         clean, absent = _clean(xyz)   # a missing marker is all NaN from here on
-        seg_com, seg_axis, joints = self._geometry(clean)
+        before = [self._last_stamp, *stamps[:-1]]
+        resets = [t for t, (b, now) in enumerate(zip(before, stamps)) if b is not None and now < b]
+        failures = self.gate.gate_markers(stamps, clean, absent, resets)
+        pts = self._points(clean)
+        changed, more = self.gate.gate_body(stamps, pts, clean, absent, resets)
+        if changed:
+            pts = self._points(clean)
+            failures = sorted(failures + more, key=lambda f: f.frame) if failures else more
+        seg_com, seg_axis, joints = self._gather(pts)
         missing = absent.take(self._needed_idx, axis=1)   # (T, n_needed)
+        failed_at: dict[int, list[Failure]] = {}
+        for f in failures:
+            failed_at.setdefault(f.frame, []).append(f)
         any_missing: list[bool] = (cast(list[bool], missing.any(axis=1).tolist()) if absent.any()
                                    else [False] * len(stamps))
         names = self.needed
@@ -177,8 +207,14 @@ class SegmentModel:
                 issues = [QualityIssue(stamp, self.node, "WARN",
                                        f"marker stamps went backwards ({last / 1e9:.3f} s -> "
                                        f"{stamp / 1e9:.3f} s): state reset", key="backwards")]
-                self.reset()
+                self._reset_episodes()   # the gates reset themselves at this frame (resets)
             last = stamp
+            if failed_at and t in failed_at:
+                if issues is _NO_ISSUES:
+                    issues = []
+                issues += [QualityIssue(stamp, self.node, "WARN",
+                                        f"{f.subject} implausible since {stamp / NS_PER_S:.3f} s: {f.detail}",
+                                        key=f.key, values=f.values) for f in failed_at[t]]
             missing_now: tuple[str, ...] = ()
             if any_missing[t]:
                 missing_now = tuple(names[i] for i in np.flatnonzero(missing[t]).tolist())
@@ -187,33 +223,40 @@ class SegmentModel:
                 self._episodes(stamp, missing_now, issues)
             elif self._missing_since:
                 self._missing_since.clear()
-                self._reported.clear()
             append_frame(SegmentFrame(stamp, com_t, axis_t, joints_t, missing_now))
             append_issues(issues)
         self._last_stamp = last
         return SegmentBatch(frames, issues_of, seg_com, seg_axis, joints)
 
     def _episodes(self, stamp_ns: int, missing_now: tuple[str, ...], issues: list[QualityIssue]) -> None:
-        """Missing-marker episodes: report a needed marker once when missing beyond the gap limit."""
+        """Missing-marker episodes: report a needed marker once when missing beyond the gap limit. A long gap
+        that starts within EPISODE_QUIET_S of the end of the last reported one continues its episode (a
+        marker that flickers in and out, e.g. garbage that passes the gates now and then, is one warning)."""
+        reported = self._reported
         for m in missing_now:
             since = self._missing_since.setdefault(m, stamp_ns)
-            if m not in self._reported and stamp_ns - since > self._max_gap_ns:
-                self._reported.add(m)
-                issues.append(QualityIssue(
-                    stamp_ns, self.node, "WARN",
-                    f"marker {m} missing since {since / NS_PER_S:.3f} s (longer than the "
-                    f"{self.cfg.max_interpolate_s:g} s gap limit): segments and COM invalid",
-                    key=f"missing:{m}"))
+            if stamp_ns - since > self._max_gap_ns:
+                last = reported.get(m)
+                reported[m] = stamp_ns
+                if last is None or since - last > self._quiet_ns:
+                    issues.append(QualityIssue(
+                        stamp_ns, self.node, "WARN",
+                        f"marker {m} missing since {since / NS_PER_S:.3f} s (longer than the "
+                        f"{self.cfg.max_interpolate_s:g} s gap limit): segments and COM invalid",
+                        key=f"missing:{m}"))
         for m in list(self._missing_since):
             if m not in missing_now:
                 del self._missing_since[m]
-                self._reported.discard(m)
 
     def reset(self) -> None:
-        """Forget episode state (a restarted source or a bag loop)."""
+        """Forget episode state and the gates' anchors (a restarted source or a bag loop)."""
+        self._reset_episodes()
+        self.gate.reset()
+        self._last_stamp = None
+
+    def _reset_episodes(self) -> None:
         self._missing_since.clear()
         self._reported.clear()
-        self._last_stamp = None
 
 
 def segment_masses(cfg: Config) -> np.ndarray:
