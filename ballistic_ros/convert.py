@@ -68,13 +68,14 @@ Failure behaviour: everything is written into a temporary directory beside OUT (
 Refused, before anything is touched: an OUT that is, contains or lies inside an input (a bag or a params
 file; real paths), the current directory or one of its parents, a mount point. An existing OUT is never
 touched unless ``--force``, and ``--force`` replaces only a directory this tool wrote (it holds
-``.ballistic-convert``, and nothing that file does not list), and only after the new output is complete. On failure: no OUT (an existing one
-untouched), one line ``ballistic-convert: <reason>`` on stderr, exit status 1. A stop signal (SIGINT,
-SIGTERM, SIGHUP, SIGQUIT; one ignored at the start stays ignored) removes the temporary directory, stops
-the reader and worker processes, prints ``ballistic-convert: stopped by SIG...: no output written`` and
-exits 128 + the signal number. A run removes the temporary directories of the same OUT left by runs that
-are gone (killed with SIGKILL, a power loss). Exit status: 0 success, 1 failure (nothing written; also bad
-command-line arguments), 2 several bags of which some (not all) failed, 128 + N stopped by signal N.
+``.ballistic-convert``, and nothing that file does not list), and only after the new output is complete.
+On failure: no OUT (an existing one untouched), one line ``ballistic-convert: <reason>`` on stderr, exit
+status 1. A stop signal (SIGINT, SIGTERM, SIGHUP, SIGQUIT; one ignored at the start stays ignored)
+removes the temporary directory, stops the reader and worker processes, prints ``ballistic-convert:
+stopped by SIG...: no output written`` and exits 128 + the signal number. A run removes the temporary
+directories of the same OUT left by runs that are gone (killed with SIGKILL, a power loss). Exit status:
+0 success, 1 failure (nothing written; also bad command-line arguments), 2 several bags of which some (not
+all) failed, 128 + N stopped by signal N.
 
 Progress: a progress line on stderr (tqdm when installed) while converting, unless ``--quiet`` or stderr is
 not a terminal. On success a one-line summary per bag goes to stdout (not with ``--quiet``).
