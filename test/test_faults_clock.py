@@ -350,6 +350,30 @@ def test_load_stamps_jumping_forward_restart_the_event_stage() -> None:
     assert fresh_before and fresh_after
 
 
+def test_an_event_confirmed_before_a_gap_is_not_lost() -> None:
+    """Every load topic stops (the other foot's a little earlier), then all resume 2 s later: a heel contact
+    confirmed just before the stop, held only until the other foot's topics passed it, is output (the gap
+    resets the stage, but what was confirmed before it does not wait for after it)."""
+    g = generate_gait(seed=3, n_steps=12)
+    cfg = load_config(overrides=g.params)
+    items = sorted(g.load_items, key=lambda t: t[1])
+    full, _ = _feed_loads(GaitEventStage(cfg), items)
+    contact = next(e for e in full[4:] if e.kind == 'heel_contact')
+    own = set(cfg.foot_sensors[contact.foot])
+    h = contact.stamp_ns
+    confirmed = h + int(round(max(cfg.events.min_contact_s, cfg.events.min_swing_s) * NS_PER_S)) + 4_000_000
+
+    def kept(topic: str, stamp: int) -> bool:
+        if stamp >= h + 2 * NS_PER_S:
+            return True
+        return stamp < (confirmed if topic in own else h + 50_000_000)
+
+    events, issues = _feed_loads(GaitEventStage(cfg), [i for i in items if kept(i[0], i[1])])
+    assert contact in events
+    assert [e for e in events if e.stamp_ns <= h] == [e for e in full if e.stamp_ns <= h]
+    assert [i.key for i in issues] == ['jump']
+
+
 def test_load_batches_equal_samples_across_a_jump() -> None:
     """add_loads (the converter's batch path) equals add_load sample by sample across a jump inside a batch."""
     cfg, items, _cut = _loads_with_jump(10**4 * NS_PER_S)

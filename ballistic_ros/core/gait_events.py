@@ -172,12 +172,14 @@ class GaitEventStage:
         stamp = int(stamp_ns)
         last = self._topic_last.get(topic)
         issues = [] if last is None or stamp >= last else self._check_backwards(last, stamp, f"load topic {topic}")
+        before: list[GaitEvent] = []
         if not issues and self._loads_clock:
-            issues = self._check_jump(stamp, f"load topic {topic}")
+            before, issues = self._check_jump(stamp, f"load topic {topic}")
         new, more = self.load.add(topic, stamp, fz)
         if more:
             issues += more
-        return self._after_load(topic, stamp, math.isfinite(float(fz)), new, issues)
+        out, issues = self._after_load(topic, stamp, math.isfinite(float(fz)), new, issues)
+        return (before + out if before else out), issues
 
     def add_loads(self, topic: str, stamps_ns: np.ndarray | Sequence[int],
                   fz: np.ndarray | Sequence[float]) -> tuple[list[GaitEvent], list[QualityIssue]]:
@@ -215,8 +217,9 @@ class GaitEventStage:
         """One landmark frame (capture stamp ns, joints (10, 3) in records.JOINT_NAMES order); ``prepared``:
         the frame's row of ``KinematicEventDetector.prepare`` when the caller made it in bulk."""
         issues = self._check_backwards(self._landmark_last, int(stamp_ns), "landmarks")
+        before: list[GaitEvent] = []
         if not issues and self._landmarks_clock:
-            issues = self._check_jump(int(stamp_ns), "landmarks")
+            before, issues = self._check_jump(int(stamp_ns), "landmarks")
         if prepared is None:
             events, more = self.kinematic.add(stamp_ns, joints)
         else:
@@ -228,7 +231,8 @@ class GaitEventStage:
         for e in events:
             self._to_check.append(e)
             self._hold(e, 1, issues)
-        return self._release(issues)
+        out, issues = self._release(issues)
+        return (before + out if before else out), issues
 
     def add_reference(self, event: GaitEvent) -> tuple[list[GaitEvent], list[QualityIssue]]:
         """An annotated event: output as it comes with events.source = reference, else ignored."""
@@ -251,19 +255,25 @@ class GaitEventStage:
                              f"{format_time_ns(stamp)} s: gait-event detection restarted", "backwards")]
 
     # -- forward jumps (helper C, issue #11: clock jumps) ---------------------------------------------
-    def _check_jump(self, stamp: int, what: str) -> list[QualityIssue]:
+    def _check_jump(self, stamp: int, what: str) -> tuple[list[GaitEvent], list[QualityIssue]]:
         """A stamp more than events.silence_s ahead of the newest input stamp (no input in between: a
         clock that stepped forward, or every input stopped) resets the whole stage, as a stamp going
-        backwards does: no event is interpolated across the gap and nothing before it waits for after it."""
+        backwards does: no event is interpolated across the gap. Nothing before it waits for after it:
+        the events already confirmed (held only until every input passed them) are released first, as
+        when every input has ended (unconfirmed candidates are dropped, as at flush()). Returns those
+        events and the issues (the cross-checks they complete, then one WARN naming the gap)."""
         newest = self._newest
         if newest is None or stamp - newest <= self.silence_ns:
-            return []
+            return [], []
+        self._newest = None                  # every input ended at the gap: no watermark holds anything
+        events, issues = self._release([])
         self.reset()
-        return [QualityIssue(stamp, NODE, "WARN",
-                             f"{what} stamps jumped forward from {format_time_ns(newest)} s to "
-                             f"{format_time_ns(stamp)} s ({(stamp - newest) / NS_PER_S:.3f} s without input, "
-                             f"longer than events.silence_s: a clock jump or an outage): gait-event detection "
-                             f"restarted", "jump", {"from": str(newest), "to": str(stamp)})]
+        issues.append(QualityIssue(stamp, NODE, "WARN",
+                                   f"{what} stamps jumped forward from {format_time_ns(newest)} s to "
+                                   f"{format_time_ns(stamp)} s ({(stamp - newest) / NS_PER_S:.3f} s without "
+                                   f"input, longer than events.silence_s: a clock jump or an outage): gait-event "
+                                   f"detection restarted", "jump", {"from": str(newest), "to": str(stamp)}))
+        return events, issues
 
     def _jump_end(self, stamps: np.ndarray, i: int) -> int:
         """First sample from i that _check_jump would reset the stage at (stamps of one load topic fed in
