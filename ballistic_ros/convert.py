@@ -573,10 +573,15 @@ class _Feeder:
                 self._prev_finite[name] = int(fst[-1])
 
         stalled_by: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        detector = getattr(self.pipe.events, 'load', None)   # core/events.py LoadEventDetector (its bounds)
         for topic, kind in self.plan.kinds.items():
             if kind == _LOAD:
                 pos, st, fz = loads.get(topic, (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)))
                 run_on(topic, pos, st, np.isfinite(fz), load_skew, np.maximum, margin)
+                if detector is not None:   # implausible loads (their warnings' order): message by message
+                    odd = (fz > detector.max_n) | (fz < detector.negative_n)
+                    if odd.any():
+                        regular[np.searchsorted(bounds, pos[odd], side='right') - 1] = False
         m_pos, m_st = markers
         run_on(_MARKER_STREAM, m_pos, m_st, np.ones(len(m_st), dtype=bool), frame_skew, np.minimum, stall)
         np.maximum.accumulate(newest, out=newest)

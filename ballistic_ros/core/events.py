@@ -28,6 +28,14 @@ Documented choices
   the discontinuity.
 - flush() confirms nothing: pending candidates and samples held by the watermark are dropped (live
   nodes never see the end of a stream either, so live and offline agree), then the detector resets.
+- Plausibility (core/plausibility.py; off unless the limits are given, as the gait-event stage does from
+  ``plausibility.*``): a raw sample above ``max_load_fraction`` x body weight (a spike) or below
+  ``-negative_load_fraction`` x body weight (a sign error) is not used: the sensor stays alive (no
+  silence) and its last plausible value is held, as for a sample that never came; one WARN per episode
+  (failures of a sensor less than EPISODE_QUIET_S apart are one episode). Each foot's peak raw load (its
+  sensors' peaks summed, plausible samples only) is compared with ``min_peak_fraction`` x body weight at the
+  first sample more than PEAK_CHECK_S after the first one (or at flush() if the input ends before): a foot
+  that never got there is reported once (a wrong body mass or load unit).
 
 Batch input. ``add_many(sensor, stamps_ns, fz)`` takes a chunk of one sensor's consecutive samples and
 returns exactly what feeding them one by one to ``add()`` would (the same events and issues in the same
@@ -47,6 +55,7 @@ from typing import Literal
 import numpy as np
 
 from .errors import ConfigError, InputError
+from .plausibility import EPISODE_QUIET_S, PEAK_CHECK_S
 from .records import NS_PER_S, EventKind, Foot, GaitEvent, Level, QualityIssue
 
 #: QualityIssue.node of this stage.
@@ -145,6 +154,11 @@ class _Sensor:
     held_ns: int | None = None          # stamp of the newest processed sample
     held_n: float = 0.0                 # its baseline-corrected value, N
     silent: bool = False
+    peak: float = -math.inf             # highest plausible raw value ever accepted, N (kept over resets)
+    implausible_ns: dict[str, int] = field(default_factory=dict)  # kind -> last implausible sample
+    negative_since: int = 0             # first stamp of the current run of negative samples
+    negative_last: int | None = None    # stamp of the last negative sample
+    unusable_until: int | None = None   # after a sustained negative load: samples up to here are not used
     track: _FootTrack | None = None
     # issue episode keys (built once)
     k_malformed: str = ""
@@ -235,7 +249,8 @@ class LoadEventDetector:
     def __init__(self, foot_sensors: Mapping[Foot, Sequence[str]], body_weight_n: float,
                  on_fraction: float = 0.05, off_fraction: float = 0.03,
                  min_contact_s: float = 0.1, min_swing_s: float = 0.1,
-                 silence_s: float = 0.5, baseline_s: float = 0.2) -> None:
+                 silence_s: float = 0.5, baseline_s: float = 0.2, max_load_fraction: float = 0.0,
+                 negative_load_fraction: float = 0.0, min_peak_fraction: float = 0.0) -> None:
         if not foot_sensors:
             raise ConfigError("load events need at least one foot with load sensors")
         owner: dict[str, Foot] = {}
@@ -256,9 +271,11 @@ class LoadEventDetector:
         for key, value in values.items():
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"load events: {key} must be a finite number > 0, got {value}")
-        for key, value in {"min_contact_s": min_contact_s, "min_swing_s": min_swing_s}.items():
+        for key, value in {"min_contact_s": min_contact_s, "min_swing_s": min_swing_s,
+                           "max_load_fraction": max_load_fraction, "negative_load_fraction": negative_load_fraction,
+                           "min_peak_fraction": min_peak_fraction}.items():
             if not (math.isfinite(value) and value >= 0):
-                raise ConfigError(f"load events: {key} must be a finite number >= 0 s, got {value}")
+                raise ConfigError(f"load events: {key} must be a finite number >= 0, got {value}")
         if off_fraction > on_fraction:
             raise ConfigError(
                 f"load events: off_fraction {off_fraction} must not exceed on_fraction {on_fraction}")
@@ -270,15 +287,32 @@ class LoadEventDetector:
         self.min_swing_ns = _ns(min_swing_s)
         self.silence_ns = _ns(silence_s)
         self.baseline_ns = _ns(baseline_s)
+        # plausibility (0 = off): raw samples outside [negative_n, max_n] are not used
+        self.max_n = max_load_fraction * self.body_weight_n if max_load_fraction > 0 else math.inf
+        self.negative_n = -negative_load_fraction * self.body_weight_n if negative_load_fraction > 0 else -math.inf
+        self.min_peak_n = min_peak_fraction * self.body_weight_n
+        self.fractions = {"max_load": max_load_fraction, "negative_load": negative_load_fraction,
+                          "min_peak": min_peak_fraction}
+        self._quiet_ns = _ns(EPISODE_QUIET_S)
+        self._peak_check_ns = _ns(PEAK_CHECK_S)
+        self._peak_due: int | None = None     # the first sample's stamp + PEAK_CHECK_S (None: no sample yet)
+        self._peak_done = min_peak_fraction <= 0
+        self._sign_errors: set[Foot] = set()  # feet with a sustained negative load (kept over resets)
+        #: Whether any finite load sample was accepted (kept over resets; for the 'no step' note).
+        self.loads_seen = False
+        self._sensors: dict[str, _Sensor] = {}
         self.reset()
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Forget everything: states, baselines, queues and issue episodes."""
         self._feet: dict[Foot, _FootTrack] = {}
-        self._sensors: dict[str, _Sensor] = {}
+        old, self._sensors = self._sensors, {}
         for foot, names in self.foot_sensors.items():
             sensors = [_Sensor(name, foot, _SwingMedian(self.baseline_ns)) for name in names]
+            for s in sensors:   # the peaks are a statistic of the whole input (the body-weight check)
+                if s.name in old:
+                    s.peak = old[s.name].peak
             track = _FootTrack(foot, sensors)
             for s in sensors:
                 s.track = track
@@ -327,9 +361,77 @@ class LoadEventDetector:
         return [e for _, e in events], [q for _, q in issues]
 
     def flush(self) -> tuple[list[GaitEvent], list[QualityIssue]]:
-        """End of stream: confirms nothing new (pending candidates dropped), resets; ([], [])."""
+        """End of stream: confirms nothing new (pending candidates dropped), resets; ([], issues): the
+        body-weight check of the foot loads if the input ended before it was due."""
+        issues: list[QualityIssue] = []
+        if not self._peak_done and self._newest_ns is not None:
+            self._check_peaks(self._newest_ns, issues)
         self.reset()
-        return [], []
+        return [], issues
+
+
+    def peaks(self) -> dict[Foot, float | None]:
+        """Each foot's peak raw load so far (N, its sensors' peaks summed; None: no plausible sample)."""
+        out: dict[Foot, float | None] = {}
+        for foot, track in self._feet.items():
+            spoken = [s.peak for s in track.sensors if s.peak > -math.inf]
+            out[foot] = sum(spoken) if spoken else None
+        return out
+
+    def _check_peaks(self, stamp_ns: int, issues: list[QualityIssue]) -> None:
+        """The body-weight check (once): a foot whose loads never reached min_peak_n (see module docstring)."""
+        self._peak_done = True
+        first = self._first_ns if self._first_ns is not None else stamp_ns
+        span = (stamp_ns - first) / NS_PER_S
+        for foot, peak in self.peaks().items():
+            if peak is None or peak >= self.min_peak_n or foot in self._sign_errors:
+                continue   # (a foot with a sign error has been reported as such)
+            names = ", ".join(self.foot_sensors[foot])
+            self._issue(issues, f"low_load:{foot}", stamp_ns,
+                        f"the {foot} foot's load ({names}) peaked at {peak:.4g} N in the first {span:.1f} s, "
+                        f"below plausibility.min_peak_load_bw {self.fractions['min_peak']:g} x body weight "
+                        f"({self.min_peak_n:.4g} N of {self.body_weight_n:.4g} N): is body_mass_kg or the load "
+                        f"unit wrong?", foot=foot, peak_n=f"{peak:.6g}", body_weight_n=f"{self.body_weight_n:.6g}")
+
+    def _implausible(self, s: _Sensor, stamp: int, value: float, previous_ns: int | None,
+                     issues: list[QualityIssue]) -> None:
+        """A sample outside [negative_n, max_n] (previous_ns: the sensor's sample before it): not used; one
+        WARN per episode and kind. Negative samples for min_contact_s in a row (as long as a contact must
+        last) are a sign error: the sensor's samples are not used until EPISODE_QUIET_S after the last."""
+        kind = "spike"
+        if value < self.negative_n:
+            if s.negative_last is None or s.negative_last != previous_ns:
+                s.negative_since = stamp
+            s.negative_last = stamp
+            if (stamp - s.negative_since >= self.min_contact_ns
+                    or (s.unusable_until is not None and stamp <= s.unusable_until)):   # (its episode goes on)
+                kind = "negative"
+                s.unusable_until = stamp + self._quiet_ns
+                self._sign_errors.add(s.foot)
+        last = s.implausible_ns.get(kind)
+        s.implausible_ns[kind] = stamp
+        if last is not None and 0 <= stamp - last <= self._quiet_ns:
+            return
+        bw = self.body_weight_n
+        if kind == "negative":
+            message = (f"negative load on {s.name}: sign convention? ({value:.4g} N at {_seconds(stamp)} s, below "
+                       f"-plausibility.negative_load_bw {self.fractions['negative_load']:g} x body weight = "
+                       f"{self.negative_n:.4g} N since {_seconds(s.negative_since)} s; no events from this sensor "
+                       f"while it lasts)")
+        elif value < 0:
+            message = (f"implausible load on {s.name}: {value:.4g} N at {_seconds(stamp)} s, below "
+                       f"-plausibility.negative_load_bw {self.fractions['negative_load']:g} x body weight "
+                       f"({self.negative_n:.4g} N of {bw:.4g} N): sample not used (a spike; if such samples "
+                       f"persist, check the sensor's sign and body_mass_kg)")
+        else:
+            message = (f"implausible load on {s.name}: {value:.4g} N at {_seconds(stamp)} s, above "
+                       f"plausibility.max_load_bw {self.fractions['max_load']:g} x body weight ({self.max_n:.4g} N "
+                       f"of {bw:.4g} N): sample not used (a spike; if it persists, is body_mass_kg or the load "
+                       f"unit wrong?)")
+        key = f"negative_load:{s.name}" if kind == "negative" else f"implausible_load:{s.name}"
+        issues.append(QualityIssue(stamp, NODE, "WARN", message, key,
+                                   {"sensor": s.name, "kind": kind, "value_n": f"{value:.6g}",
+                                    "body_weight_n": f"{bw:.6g}"}))
 
     def _add(self, s: _Sensor, stamp: int, value: float, events: list[GaitEvent],
              issues: list[QualityIssue]) -> None:
@@ -365,6 +467,9 @@ class LoadEventDetector:
         s.last_ns = stamp
         if self._first_ns is None:
             self._first_ns = stamp
+            self.loads_seen = True
+            if self._peak_due is None:
+                self._peak_due = stamp + self._peak_check_ns
         newest = self._newest_ns
         if newest is None or stamp > newest:
             self._newest_ns = stamp
@@ -379,6 +484,13 @@ class LoadEventDetector:
         else:
             if open_issues:
                 open_issues.discard(s.k_late)
+            if value > self.max_n or value < self.negative_n:
+                self._implausible(s, stamp, value, last, issues)
+                value = math.nan   # queued as 'no value': the sensor's last plausible value is held
+            elif s.unusable_until is not None and stamp <= s.unusable_until:
+                value = math.nan   # within a sustained negative load: not used either
+            elif value > s.peak:
+                s.peak = value
             s.qt.append(stamp)
             s.qv.append(value)
         if (stamp > self._deadline or s.silent) and self._update_silence(issues):
@@ -410,11 +522,12 @@ class LoadEventDetector:
         stl: list[int] = stamps.tolist()
         vl: list[float] = values.tolist()
         # Samples a clean run cannot continue through: non-finite, or stamp not above the previous one.
-        finite = np.isfinite(values)
+        # (an implausible value is one too: the per-sample code reports it; NaN compares False)
+        usable = np.isfinite(values) & (values <= self.max_n) & (values >= self.negative_n)
         increasing = stamps[1:] > stamps[:-1]
         brk: list[int] = []
-        if not (finite.all() and increasing.all()):
-            breaks = ~finite
+        if not (usable.all() and increasing.all()):
+            breaks = ~usable
             breaks[1:] |= ~increasing
             brk = np.flatnonzero(breaks).tolist()
         events: list[GaitEvent] = []
@@ -454,6 +567,8 @@ class LoadEventDetector:
             return i
         if s.last_ns is not None and stamp <= s.last_ns:
             return i
+        if s.unusable_until is not None and stamp <= s.unusable_until:
+            return i                   # within a sustained negative load: per sample
         track = s.track
         assert track is not None
         if track.processed_ns is not None and stamp <= track.processed_ns:
@@ -478,6 +593,9 @@ class LoadEventDetector:
         s.last_ns = last
         if self._newest_ns is None or last > self._newest_ns:
             self._newest_ns = last
+        top = float(values[i:end].max())
+        if top > s.peak:
+            s.peak = top
         s.extend(stl[i:end], vl[i:end], stamps[i:end], values[i:end])
         assert s.track is not None
         self._advance_bulk(s.track, events, at)
@@ -506,6 +624,11 @@ class LoadEventDetector:
                 self._close(s.k_silent)
             if not silent and since + silence < deadline:
                 deadline = since + silence
+        if not self._peak_done and self._peak_due is not None:
+            if newest > self._peak_due:
+                self._check_peaks(newest, issues)
+            elif self._peak_due < deadline:
+                deadline = self._peak_due
         self._deadline = deadline
         return changed
 
@@ -572,10 +695,14 @@ class LoadEventDetector:
 
     def _process_group(self, track: _FootTrack, stamp: int, group: list[tuple[_Sensor, float]],
                        events: list[GaitEvent]) -> None:
-        """One stamp group (the foot's samples at `stamp`, in sensor order, raw N)."""
+        """One stamp group (the foot's samples at `stamp`, in sensor order, raw N; NaN: an implausible
+        sample, which keeps the sensor's last plausible value)."""
         for s, raw in group:
-            s.held_ns = stamp
-            s.held_n = raw - s.baseline.value
+            if raw == raw:
+                s.held_ns = stamp
+                s.held_n = raw - s.baseline.value
+            elif s.held_ns is not None:
+                s.held_ns = stamp   # alive, no value: the held one stays (and does not go stale)
         was_swing = track.state == "unloaded" and track.candidate is None
         previous_ns = track.processed_ns
         track.processed_ns = stamp
@@ -586,7 +713,8 @@ class LoadEventDetector:
             if was_swing and previous_ns is not None:
                 track.swing_clock_ns += stamp - previous_ns
             for s, raw in group:
-                s.baseline.add(track.swing_clock_ns, raw)
+                if raw == raw:
+                    s.baseline.add(track.swing_clock_ns, raw)
 
     def _foot_load(self, track: _FootTrack, stamp: int) -> float | None:
         """Sum of the foot's held corrected values at `stamp` (N); None while incomplete."""
@@ -666,6 +794,9 @@ class LoadEventDetector:
         tl: list[list[int]] = [s.qt[s.qh:s.qh + c] for s, c in zip(sensors, counts)]
         vl: list[list[float]] = [s.qv[s.qh:s.qh + c] for s, c in zip(sensors, counts)]
         arrays = {k: sensors[k].pending_arrays(counts[k]) for k in with_data}
+        if any(np.isnan(arrays[k][1]).any() for k in with_data):   # an implausible sample: per group
+            self._advance(track, events, at)
+            return
         groups = arrays[with_data[0]][0]
         for k in with_data[1:]:
             if tl[k] != tl[with_data[0]]:

@@ -59,6 +59,7 @@ import numpy as np
 from .config import Config
 from .events import LoadEventDetector
 from .kinematic_events import KinematicEventDetector
+from .plausibility import LoadLimits
 from .records import NS_PER_S, Foot, GaitEvent, QualityIssue, format_time_ns
 
 NODE = "gait_events"
@@ -127,10 +128,13 @@ class GaitEventStage:
         self.source = ev.source
         self.foot_topics: dict[Foot, list[str]] = {"left": list(cfg.topics["load_left"]),
                                                    "right": list(cfg.topics["load_right"])}
+        limits = LoadLimits.from_params(cfg.params)   # plausibility.* (core/plausibility.py)
         self.load = LoadEventDetector(self.foot_topics, cfg.body_weight_n, on_fraction=ev.on_fraction,
                                       off_fraction=ev.off_fraction, min_contact_s=ev.min_contact_s,
                                       min_swing_s=ev.min_swing_s, silence_s=ev.silence_s,
-                                      baseline_s=ev.baseline_s)
+                                      baseline_s=ev.baseline_s, max_load_fraction=limits.max_load_bw,
+                                      negative_load_fraction=limits.negative_load_bw,
+                                      min_peak_fraction=limits.min_peak_load_bw)
         self.kinematic = kinematic or KinematicEventDetector(progression_axis=cfg.progression_axis)
         self.tolerance_ns = _ns(ev.kinematic_max_disagreement_s)
         self.silence_ns = _ns(ev.silence_s)
@@ -241,9 +245,11 @@ class GaitEventStage:
         return [], []
 
     def flush(self) -> tuple[list[GaitEvent], list[QualityIssue]]:
-        """End of input: held and pending events are dropped (see module docstring); resets."""
+        """End of input: held and pending events are dropped (see module docstring); resets. Issues: the
+        load detector's body-weight check if the input ended before it was due."""
+        _, issues = self.load.flush()
         self.reset()
-        return [], []
+        return [], issues
 
     def _check_backwards(self, last: int | None, stamp: int, what: str) -> list[QualityIssue]:
         """A stamp going backwards on any input (bag loop, restarted source) resets the whole stage."""

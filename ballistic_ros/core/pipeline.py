@@ -15,6 +15,7 @@ import numpy as np
 from .com import ComEstimator, StanceTracker
 from .config import Config
 from .gait_events import GaitEventStage
+from .no_steps import NoStepReport
 from .records import ComSample, GaitEvent, QualityIssue, SegmentFrame, Step
 from .segments import SegmentModel
 from .steps import StepChecker
@@ -71,6 +72,7 @@ class Pipeline:
         self.reference_events: list[GaitEvent] = []
         self.label_com = label_com
         self.labeled: Deque[LabeledCom] = deque()
+        self.no_steps = NoStepReport(cfg)   # (helper D, issue #11) the 'why no step' note at flush()
 
     def add_markers(self, stamp_ns: int, xyz: np.ndarray) -> list[Record]:
         frame, issues = self.segments.frame(stamp_ns, xyz)
@@ -159,12 +161,17 @@ class Pipeline:
         samples, issues = self.com.flush()
         out += issues + self._com(samples)
         steps, issues = self.checker.flush()
-        return out + [*steps, *issues]
+        out += [*steps, *issues]
+        load = self.events.load
+        note = self.no_steps.note(self.checker.step_count, self.events.source, load.loads_seen, load.peaks(),
+                                  load.on_n)
+        return out + [note] if note is not None else out
 
     def _com(self, samples: list[ComSample]) -> list[Record]:
         out: list[Record] = []
         add_com = self.checker.add_com
         label = self.stance.label if self.label_com else None
+        self.no_steps.com(samples)
         for s in samples:
             out.append(s)
             steps, issues = add_com(s)
@@ -180,6 +187,7 @@ class Pipeline:
         out: list[Record] = []
         for e in events:
             out.append(e)
+            self.no_steps.event(e)
             self.stance.add_event(e)
             steps, issues = self.checker.add_event(e)
             out += [*steps, *issues]
