@@ -62,11 +62,11 @@ from typing import Any, Sequence
 import numpy as np
 
 from . import pendulum
-from .config import load_config
+from .config import Config, load_config
 from .records import NS_PER_S, Foot, GaitEvent, other_foot
 from .segments import SegmentModel
 
-__all__ = ["SyntheticStepTruth", "SyntheticGait", "generate_gait", "direction_vectors",
+__all__ = ["SyntheticStepTruth", "SyntheticGait", "generate_gait", "direction_vectors", "place_body_markers",
            "quintic_coefficients", "septic_coefficients", "LOAD_TOPICS"]
 
 #: Insole topics (contract defaults) -> (foot, part).
@@ -404,6 +404,54 @@ def _knee(hip: np.ndarray, ankle: np.ndarray, forward: np.ndarray, thigh: float,
     return hip + a * u + b * f, dist[..., 0] / (thigh + shank)
 
 
+def place_body_markers(cfg: Config, com_lab: np.ndarray, foot_markers: dict[str, np.ndarray], e_vec: np.ndarray,
+                       n_vec: np.ndarray, height_m: float) -> tuple[tuple[str, ...], np.ndarray, float, np.ndarray]:
+    """The sagittal14 markers around given foot markers (``L_/R_`` ``ANK HEE TOE``, (T, 3) each, lab) such
+    that ``SegmentModel.body_com(SegmentModel.compute(markers)[0])`` equals ``com_lab`` (T, 3) at every
+    frame: an upright trunk whose pelvis is solved by fixed-point iteration, knees by 2-link IK (bent
+    towards ``e_vec``). Returns (marker names, markers (T, N, 3), residual m, hip-ankle distance / leg
+    length per frame); RuntimeError if the solve does not converge."""
+    H = float(height_m)
+    up = np.array([0.0, 0.0, 1.0])
+    thigh, shank = _THIGH_H * H, _SHANK_H * H
+    seg = SegmentModel(cfg)
+    names = tuple(cfg.markers.markers)
+    index = {m: i for i, m in enumerate(names)}
+    missing = set(index) - {"L_EAR", "L_SHO", "L_GTR", "L_KNE", "L_ANK", "L_HEE", "L_TOE",
+                            "R_EAR", "R_SHO", "R_GTR", "R_KNE", "R_ANK", "R_HEE", "R_TOE"}
+    if missing:
+        raise ValueError(f"synthetic gait needs the sagittal14 marker set, got {cfg.markers.name}")
+    xyz = np.zeros((len(com_lab), len(names), 3))
+    for m, v in foot_markers.items():
+        xyz[:, index[m]] = v
+    forward = np.broadcast_to(e_vec, com_lab.shape)
+    stretch = np.zeros(len(com_lab))
+
+    def place(pelvis: np.ndarray) -> np.ndarray:
+        nonlocal stretch
+        for m, v in _pelvis_markers(pelvis, e_vec, n_vec, up, H).items():
+            xyz[:, index[m]] = v
+        st = []
+        for pre in ("L_", "R_"):
+            knee, ratio = _knee(xyz[:, index[pre + "GTR"]], xyz[:, index[pre + "ANK"]], forward, thigh, shank)
+            xyz[:, index[pre + "KNE"]] = knee
+            st.append(ratio)
+        stretch = np.maximum(st[0], st[1])
+        return seg.body_com(seg.compute(xyz)[0])
+
+    pelvis = com_lab - (0.10 * H) * up
+    residual = float("inf")
+    for _ in range(200):
+        err = com_lab - place(pelvis)
+        residual = float(np.max(np.abs(err)))
+        if residual < 1e-12:
+            break
+        pelvis = pelvis + err
+    if residual > 1e-9:
+        raise RuntimeError(f"synthetic gait: marker placement did not converge ({residual:.3g} m)")
+    return names, xyz, residual, stretch
+
+
 def generate_gait(seed: int = 0, n_steps: int = 12, marker_rate_hz: float = 100.0,
                   load_rate_hz: float = 500.0, direction: str = "+x",
                   energies: Sequence[float] | None = None, body_mass_kg: float = 70.0,
@@ -431,7 +479,7 @@ def generate_gait(seed: int = 0, n_steps: int = 12, marker_rate_hz: float = 100.
     body_weight = cfg.body_weight_n
     H = float(height_m)
     sc = H / 1.75
-    thigh, shank, ankle_h = _THIGH_H * H, _SHANK_H * H, _ANKLE_H * H
+    ankle_h = _ANKLE_H * H
     l_z = _COM_ABOVE_ANKLE_H * H
     omega = float(pendulum.natural_frequency(l_z + 0.015 * sc, gravity))
 
@@ -700,41 +748,7 @@ def generate_gait(seed: int = 0, n_steps: int = 12, marker_rate_hz: float = 100.
         markers_by_name[pre + "HEE"] = ank + lab_vec(np.full_like(fs, _HEEL_OFFSET[0] * sc), 0.0, _HEEL_OFFSET[1] * sc)
         markers_by_name[pre + "TOE"] = ank + lab_vec(np.full_like(fs, _TOE_OFFSET[0] * sc), 0.0, _TOE_OFFSET[1] * sc)
 
-    seg = SegmentModel(cfg)
-    names = tuple(cfg.markers.markers)
-    index = {m: i for i, m in enumerate(names)}
-    missing = set(index) - {"L_EAR", "L_SHO", "L_GTR", "L_KNE", "L_ANK", "L_HEE", "L_TOE",
-                            "R_EAR", "R_SHO", "R_GTR", "R_KNE", "R_ANK", "R_HEE", "R_TOE"}
-    if missing:
-        raise ValueError(f"synthetic gait needs the sagittal14 marker set, got {cfg.markers.name}")
-    xyz = np.zeros((len(tm), len(names), 3))
-    for m, v in markers_by_name.items():
-        xyz[:, index[m]] = v
-    forward = np.broadcast_to(e_vec, com_lab.shape)
-    stretch = np.zeros(len(tm))
-
-    def place(pelvis: np.ndarray) -> np.ndarray:
-        nonlocal stretch
-        for m, v in _pelvis_markers(pelvis, e_vec, n_vec, up, H).items():
-            xyz[:, index[m]] = v
-        st = []
-        for pre in ("L_", "R_"):
-            knee, ratio = _knee(xyz[:, index[pre + "GTR"]], xyz[:, index[pre + "ANK"]], forward, thigh, shank)
-            xyz[:, index[pre + "KNE"]] = knee
-            st.append(ratio)
-        stretch = np.maximum(st[0], st[1])
-        return seg.body_com(seg.compute(xyz)[0])
-
-    pelvis = com_lab - (0.10 * H) * up
-    residual = float("inf")
-    for _ in range(200):
-        err = com_lab - place(pelvis)
-        residual = float(np.max(np.abs(err)))
-        if residual < 1e-12:
-            break
-        pelvis = pelvis + err
-    if residual > 1e-9:
-        raise RuntimeError(f"synthetic gait: marker placement did not converge ({residual:.3g} m)")
+    names, xyz, residual, stretch = place_body_markers(cfg, com_lab, markers_by_name, e_vec, n_vec, H)
 
     # Loads: total M (g + z''), shared by a piecewise-linear transfer in double support.
     load_first = start_ns + _LOAD_CLOCK_OFFSET_NS
