@@ -17,8 +17,9 @@ the numpy fast paths of bagio. Message types chosen where the contract leaves th
 - /ballistic/com: sensor_msgs/msg/JointState with the named entries COM_FIELDS: position
   (m) and velocity (m/s) of each; ``stance`` is 0 unknown, 1 left, 2 right.
 - /ballistic/gait_events and /reference/gait_events: diagnostic_msgs/msg/DiagnosticArray,
-  one status named 'ballistic_ros/gait_event', values time, foot, kind, source; header
-  stamp = event time.
+  one status named 'ballistic_ros/gait_event', values time, foot, kind, source (and, on a toe-off
+  whose other foot was loaded from the start of its load record, stance_loaded_from: that time);
+  header stamp = event time.
 - /ballistic/steps, /ballistic/warnings: DiagnosticArray per the contract.
 """
 from __future__ import annotations
@@ -471,6 +472,8 @@ def encode_event(event: GaitEvent, subject_id: str) -> bytes:
     """A gait event as a DiagnosticArray with one 'ballistic_ros/gait_event' status."""
     values = {"time": format_time_ns(event.stamp_ns), "foot": event.foot, "kind": event.kind,
               "source": event.source}
+    if event.stance_loaded_from_ns is not None:   # a toe-off whose other foot was loaded from the start
+        values["stance_loaded_from"] = format_time_ns(event.stance_loaded_from_ns)
     status = _DiagStatus(level=0, name=EVENT_STATUS_NAME,
                          message=f"{event.kind} {event.foot} ({event.source})", hardware_id=subject_id,
                          values=[_KeyValue(key=k, value=v) for k, v in values.items()])
@@ -486,12 +489,13 @@ def decode_event(raw: bytes | memoryview) -> GaitEvent:
     try:
         foot, kind, source = v["foot"], v["kind"], v.get("source", "reference")
         stamp = parse_time_ns(v["time"]) if "time" in v else stamp_of(msg.header)
+        loaded_from = parse_time_ns(v["stance_loaded_from"]) if "stance_loaded_from" in v else None
     except (KeyError, ValueError) as exc:
         raise InputError(f"gait events: bad values ({exc})") from None
     if foot not in ("left", "right") or kind not in ("heel_contact", "toe_off") \
             or source not in ("load", "kinematic", "reference"):
         raise InputError(f"gait events: bad foot/kind/source {foot!r}/{kind!r}/{source!r}")
-    return GaitEvent(stamp, foot, kind, source)  # type: ignore[arg-type]
+    return GaitEvent(stamp, foot, kind, source, loaded_from)  # type: ignore[arg-type]
 
 
 # -- steps and warnings ------------------------------------------------------------------

@@ -226,6 +226,7 @@ class _FootTrack:
     candidate: tuple[EventKind, int] | None = None   # (kind, crossing time ns), unconfirmed
     prev: tuple[int, float] | None = None            # previous evaluated (stamp ns, load N)
     swing_clock_ns: int = 0              # confirmed swing time accumulated, ns
+    loaded_from_ns: int | None = None    # (helper F) stamp at which the initial state was decided loaded
 
     @property
     def in_swing(self) -> bool:
@@ -369,6 +370,13 @@ class LoadEventDetector:
         self.reset()
         return [], issues
 
+
+    def loaded_from_start(self, foot: Foot) -> int | None:
+        """(helper F, stepping from standing) The stamp at which the foot's initial state was decided loaded
+        -- it was loaded when its loads started (the recording start, or this detector's last reset) -- or
+        None (its initial state was unloaded, or is not decided yet). Kept until the next reset."""
+        track = self._feet.get(foot)
+        return None if track is None else track.loaded_from_ns
 
     def peaks(self) -> dict[Foot, float | None]:
         """Each foot's peak raw load so far (N, its sensors' peaks summed; None: no plausible sample)."""
@@ -736,6 +744,7 @@ class LoadEventDetector:
         if track.state == "unknown":  # the initial state is decided without an event
             if load > self.on_n:
                 track.state = "loaded"
+                track.loaded_from_ns = stamp   # loaded when its loads started (stepping from standing)
             elif load < self.off_n:
                 track.state = "unloaded"
             return

@@ -53,6 +53,7 @@ import heapq
 import math
 from collections import deque
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -169,6 +170,24 @@ class GaitEventStage:
         self._released_ns: int | None = None
         self._load_events: deque[GaitEvent] = deque()
         self._to_check: deque[GaitEvent] = deque()  # kinematic events awaiting their cross-check
+        self._released_foot: dict[Foot, bool] = {"left": False, "right": False}   # _with_stance_state
+
+    # -- stepping from standing (helper F, issue #12) ------------------------------------------------
+    def _with_stance_state(self, e: GaitEvent) -> GaitEvent:
+        """The event as released: a toe-off whose other foot was loaded when its loads started (the load
+        detector's initial state, decided at or before the toe-off) and has had no event output since
+        carries that stamp as ``stance_loaded_from_ns`` -- the double support began with the recording (or
+        with this stage's last reset), which the checker cannot tell from the events alone. Deterministic:
+        an event is released only once every live load topic has passed it, so the other foot's initial
+        state is decided by then if it ever will be for that time. Not with events.source kinematic, whose
+        release does not wait for the loads."""
+        if e.kind == "toe_off" and self._loads_clock and e.stance_loaded_from_ns is None:
+            other: Foot = "right" if e.foot == "left" else "left"
+            since = self.load.loaded_from_start(other)
+            if not self._released_foot[other] and since is not None and since <= e.stamp_ns:
+                e = replace(e, stance_loaded_from_ns=since)
+        self._released_foot[e.foot] = True
+        return e
 
     # ------------------------------------------------------------------ inputs
     def add_load(self, topic: str, stamp_ns: int, fz: float) -> tuple[list[GaitEvent], list[QualityIssue]]:
@@ -503,7 +522,7 @@ class GaitEventStage:
             while self._held and self._held[0][0] <= mark:
                 e = heapq.heappop(self._held)[3]
                 if self._wanted(e):
-                    out.append(e)
+                    out.append(self._with_stance_state(e))
                     self._released_ns = e.stamp_ns
         self._cross_check(issues)
         return out, issues

@@ -101,6 +101,10 @@ class GaitEvent:
     foot: Foot
     kind: EventKind
     source: EventSource = "load"
+    #: A toe-off only (helper F, stepping from standing): the other foot has been loaded since this stamp,
+    #: the start of its load record (the recording start, or a restart of the event detection), with no
+    #: event of it since, so its double support started then; None when its loads did not show that.
+    stance_loaded_from_ns: int | None = None
 
 
 @dataclass(frozen=True)
