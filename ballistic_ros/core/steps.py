@@ -18,7 +18,7 @@ opened the double support (the study's section 3.2.3 throughout):
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -46,6 +46,15 @@ _OMEGA_MODES = ("step", "subject")
 #: the foot back at the walking speed, >= 0.4 m/s even for slow gait). Overground a rolling stance foot
 #: moves forward (+0.05..+0.13 m/s on the Vicon trials).
 _BACKWARD_FOOT_MPS = 0.3
+#: Step.flags of a double support that began with the recording (the stance foot loaded from the start
+#: of its load record, no heel contact seen) and of one longer than max_double_support_s (quiet standing).
+_FROM_START = "from_recording_start"
+_AFTER_STANDING = "after_quiet_standing"
+#: The stance ankle of a double support from the recording start or after quiet standing is on the ground:
+#: faster than this (m/s, horizontal, relative to the ground as configured) at any COM sample of the window
+#: it is swinging (a swing foot moves at 2-5 m/s in walking; a planted one at a few mm/s, a rolling stance
+#: foot at +0.05..+0.13 m/s on the Vicon trials), so events of a step were missed: no verdict.
+_STANDING_FOOT_MPS = 1.0
 
 
 def belt_speed(cfg: Config) -> float:
@@ -180,19 +189,46 @@ class StepChecker:
             return self._resolve(issues)
         self._toe_off[e.foot] = e.stamp_ns
         stance = other_foot(e.foot)
-        h = self._heel_contact[stance]
-        t_off_stance = self._toe_off[stance]
-        if h is None or h >= e.stamp_ns or (t_off_stance is not None and t_off_stance > h):
-            return self._resolve(issues)  # no observed double support before this toe-off
-        if e.stamp_ns - h > self.cfg.max_double_support_s * NS_PER_S:
-            issues.append(QualityIssue(e.stamp_ns, self.node, "WARN",
-                                       f"toe-off at {format_time_ns(e.stamp_ns)} s: double support of "
-                                       f"{(e.stamp_ns - h) / NS_PER_S:.2f} s exceeds max_double_support_s; "
-                                       f"no verdict", key=""))
+        start = self._double_support_start(e, stance, issues)
+        if start is None:
             return self._resolve(issues)
-        self._pending.append(_Pending(e.foot, stance, e.stamp_ns, h, e.source,
-                                      self._heel_contact_source[stance]))
+        since, source, flags = start
+        # a double support longer than max_double_support_s is quiet standing: omega and the direction
+        # come from its last max_double_support_s (README "Stepping from standing")
+        window = max(since, e.stamp_ns - int(round(self.cfg.max_double_support_s * NS_PER_S)))
+        if window > since and not flags:
+            flags = (_AFTER_STANDING,)
+        self._pending.append(_Pending(e.foot, stance, e.stamp_ns, window, e.source, source, flags))
         return self._resolve(issues)
+
+    def _double_support_start(self, e: GaitEvent, stance: Foot,
+                              issues: list[QualityIssue]) -> tuple[int, str, tuple[str, ...]] | None:
+        """When the double support before toe-off ``e`` began, the source of that start and its flags:
+        the stance foot's heel contact (S not lifted since), or -- no heel contact of it seen since its
+        loads started -- the start of its load record (``e.stance_loaded_from_ns``, flag
+        from_recording_start). None, with the reason as an issue, when neither shows the stance foot on
+        the ground: its state is unknown, and no verdict is guessed."""
+        h = self._heel_contact[stance]
+        lifted = self._toe_off[stance]
+        since = e.stance_loaded_from_ns
+        if since is not None and since < e.stamp_ns and (h is None or h < since) \
+                and (lifted is None or lifted < since):
+            return since, "load", (_FROM_START,)
+        if h is not None and h < e.stamp_ns and (lifted is None or lifted <= h):
+            return h, self._heel_contact_source[stance], ()
+        when = f"toe-off at {format_time_ns(e.stamp_ns)} s ({e.foot})"
+        if h is not None and lifted is not None and lifted > h:
+            why = (f"the {stance} foot lifted at {format_time_ns(lifted)} s and no heel contact of it came "
+                   f"since (both feet in the air: a missed heel contact?)")
+        elif h is not None and h >= e.stamp_ns:
+            why = f"the {stance} foot's heel contact came at the toe-off instant"
+        else:
+            why = (f"no heel contact of the {stance} foot came before it and its loads did not show it loaded "
+                   f"from the recording start (its sensors silent, no loads, or {e.source} events)")
+        issues.append(QualityIssue(e.stamp_ns, self.node, "WARN",
+                                   f"{when}: no double support observed: {why}; the {stance} (stance) foot's "
+                                   f"state is unknown, no verdict", key=""))
+        return None
 
     def flush(self) -> tuple[list[Step], list[QualityIssue]]:
         """End of input: steps still waiting for COM samples cannot be computed."""
@@ -213,11 +249,51 @@ class StepChecker:
             if newest < p.toe_off_ns:
                 still.append(p)
                 continue
+            if _FROM_START in p.flags or _AFTER_STANDING in p.flags:
+                checked = self._standing_window(p, issues)
+                if checked is None:
+                    continue
+                p = checked
             step = self._compute(p, issues)
             if step is not None:
                 steps.append(step)
         self._pending = still
         return steps, issues
+
+    def _standing_window(self, p: _Pending, issues: list[QualityIssue]) -> _Pending | None:
+        """A double support from the recording start or after quiet standing, checked on the COM history
+        before its step is computed: from the recording start the window starts at the first COM sample
+        known in it (the COM filter needs lag_s of data first; markers may start after the loads); the
+        stance ankle must not move faster than _STANDING_FOOT_MPS in the window (else a step's events were
+        missed). None, with the reason as an issue, when it fails."""
+        stamps = self._stamp_buf[self._lo:self._hi]
+        rows = self._row_buf[self._lo:self._hi]
+        rel_vel = rows[:, _VEL_L] if p.stance == "left" else rows[:, _VEL_R]
+        lo = int(np.searchsorted(stamps, p.heel_contact_ns, side="left"))
+        hi = int(np.searchsorted(stamps, p.toe_off_ns, side="left"))   # first sample >= the toe-off
+        when = f"toe-off at {format_time_ns(p.toe_off_ns)} s ({p.side})"
+        known = np.all(np.isfinite(rows[lo:hi + 1]), axis=1)
+        if _FROM_START in p.flags and len(known) and not known[0]:
+            if not np.any(known[:max(hi - lo, 1)]):
+                issues.append(QualityIssue(p.toe_off_ns, self.node, "WARN",
+                                           f"{when}: the double support began with the recording "
+                                           f"{(p.toe_off_ns - p.heel_contact_ns) / NS_PER_S:.2f} s before it "
+                                           f"and the COM is not known before the toe-off yet (the filter needs "
+                                           f"{self.cfg.lag_s:g} s of markers); no verdict", key=""))
+                return None
+            lo += int(np.argmax(known))
+            p = replace(p, heel_contact_ns=int(stamps[lo]))
+        ankle = rows[lo:hi + 1, _LAB_VEL][:, :2] - rel_vel[lo:hi + 1, :2]
+        speed = np.abs(np.hypot(ankle[:, 0], ankle[:, 1]) - self._belt_speed)   # at most its ground speed
+        fastest = float(np.max(speed, initial=0.0, where=np.isfinite(speed)))
+        if fastest > _STANDING_FOOT_MPS:
+            issues.append(QualityIssue(p.toe_off_ns, self.node, "WARN",
+                                       f"{when}: the {p.stance} (stance) ankle moved at {fastest:.2f} m/s "
+                                       f"during the double support of "
+                                       f"{(p.toe_off_ns - p.heel_contact_ns) / NS_PER_S:.2f} s before it: "
+                                       f"not standing (events of a step missed?); no verdict", key=""))
+            return None
+        return p
 
     def _compute(self, p: _Pending, issues: list[QualityIssue]) -> Step | None:
         stamps = self._stamp_buf[self._lo:self._hi]
