@@ -185,8 +185,10 @@ class MarkerGate:
         self._ma = np.array([slots[m.a] for m in measures], dtype=np.intp)
         self._mb = np.array([slots[m.b] for m in measures], dtype=np.intp)
         self._mab = np.concatenate([self._ma, self._mb])
-        self._mlo2 = np.array([(m.lo * height_m) ** 2 for m in measures])
-        self._mhi2 = np.array([(m.hi * height_m) ** 2 for m in measures])
+        lo2 = np.array([(m.lo * height_m) ** 2 for m in measures])
+        hi2 = np.array([(m.hi * height_m) ** 2 for m in measures])
+        self._mmid2 = (lo2 + hi2) / 2          # a squared length is in its band iff |sq - mid| <= half
+        self._mhalf2 = (hi2 - lo2) / 2
         index = {m: i for i, m in enumerate(markers.markers)}
         self._mdeps = [np.array(sorted(index[d] for d in markers.dependencies(m.a) | markers.dependencies(m.b)),
                                 dtype=np.intp) for m in measures]
@@ -210,31 +212,40 @@ class MarkerGate:
         self._cand_t = np.zeros(n, dtype=np.int64)
         self._has_cand = np.zeros(n, dtype=bool)
         self._uniform_t: int | None = None   # every marker anchored at this one stamp, no candidate open
+        self._extent = math.inf              # an upper bound of the anchors' largest |coordinate| (m)
 
     def _refresh_uniform(self) -> None:
         """Whether the one-frame path applies next (every anchor from one frame, no candidate open)."""
         t = self._anchor_t
         ok = self._has_anchor.all() and not self._has_cand.any() and (t == t[0]).all()
         self._uniform_t = int(t[0]) if ok else None
+        self._extent = float(_max(np.abs(self._anchor), axis=None)) if ok else math.inf
 
     def _one_frame(self, stamp: int, x: np.ndarray) -> bool:
         """Volume and speed gates of one frame x (N, 3) in the common case: every needed marker present and
         within the bounds, the speed gate's anchors all from one earlier frame. True when it applied (all
         accepted, anchors updated); False when the general code must run (nothing changed)."""
-        lim = self.limits
         sub = x[self._idx]
-        if lim.max_abs_coordinate_m > 0 and not _max(np.abs(sub), axis=None) <= lim.max_abs_coordinate_m:
+        volume = self.limits.max_abs_coordinate_m
+        t = self._uniform_t
+        if self._vmax_per_ns <= 0 or t is None:
+            if self._vmax_per_ns > 0:
+                return False
+            return not volume > 0 or bool(_max(np.abs(sub), axis=None) <= volume)   # (NaN: general code)
+        r = (stamp - t) * self._vmax_per_ns + JITTER_M
+        moved = _max(np.abs(sub - self._anchor), axis=None)
+        if not moved <= r * _INSCRIBED:
             return False    # (NaN: a missing marker, also the general code)
-        if lim.max_speed_mps > 0:
-            t = self._uniform_t
-            if t is None:
+        # volume: max|sub| <= max|anchor| + moved; the exact maximum only when that bound reaches the limit
+        extent = self._extent + moved
+        if volume > 0 and not extent <= volume:
+            extent = float(_max(np.abs(sub), axis=None))
+            if not extent <= volume:
                 return False
-            r = (stamp - t) * self._vmax_per_ns + JITTER_M
-            if not _max(np.abs(sub - self._anchor), axis=None) <= r * _INSCRIBED:
-                return False
-            self._anchor = sub
-            self._anchor_t.fill(stamp)
-            self._uniform_t = stamp
+        self._extent = extent
+        self._anchor = sub
+        self._anchor_t.fill(stamp)
+        self._uniform_t = stamp
         return True
 
     # ---------------------------------------------------------------------------------------- markers
@@ -423,7 +434,7 @@ class MarkerGate:
         count = len(self.measures)
         d = ends[..., count:, :] - ends[..., :count, :]
         sq = np.add.reduce(d * d, axis=-1)                                   # (T, M); NaN where missing
-        out = (sq < self._mlo2) | (sq > self._mhi2)                          # NaN: False
+        out = np.abs(sq - self._mmid2) > self._mhalf2                       # NaN: False
         if not _any(out, axis=None):
             if resets:
                 self._body_episodes.reset()

@@ -181,8 +181,11 @@ class SegmentModel:
             empty = np.zeros((0, len(SEGMENT_NAMES), 3))
             return SegmentBatch([], [], empty, empty.copy(), np.zeros((0, len(JOINT_NAMES), 3)))
         clean, absent = _clean(xyz)   # a missing marker is all NaN from here on
-        before = [self._last_stamp, *stamps[:-1]]
-        resets = [t for t, (b, now) in enumerate(zip(before, stamps)) if b is not None and now < b]
+        last = self._last_stamp
+        if len(stamps) == 1:   # (a live frame: the same list, cheaper)
+            resets = [0] if last is not None and stamps[0] < last else []
+        else:
+            resets = [t for t, (b, now) in enumerate(zip([last, *stamps[:-1]], stamps)) if b is not None and now < b]
         failures = self.gate.gate_markers(stamps, clean, absent, resets)
         pts = self._points(clean)
         changed, more = self.gate.gate_body(stamps, pts, clean, absent, resets)
