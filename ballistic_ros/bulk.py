@@ -12,6 +12,11 @@ back to those decoders for the messages of a chunk that do not share the layout 
 another frame_id length, another header). A message that the per-message decoder rejects is reported in
 the returned ``bad`` list as ``(index, reason)`` instead of raising, so one malformed message does not
 stop a conversion.
+
+Byte order: a PointCloud2 flagged ``is_bigendian`` is decoded as big-endian, as every ROS reader does (the
+contract's senders are little-endian; the flag is honoured, not refused). A flag that lies yields garbage
+coordinates (1e-38 to 1e38), which the plausibility gates of core/plausibility.py turn into missing
+markers with a warning, before they reach any COM or verdict (test_faults_plausibility.py).
 """
 
 from __future__ import annotations
