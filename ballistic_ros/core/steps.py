@@ -15,6 +15,14 @@ opened the double support (the study's section 3.2.3 throughout):
   ``omega_mode: subject`` the running mean of the steps' omegas so far (one omega per subject,
   as the study reports it);
 - energy, margin, holds from core.pendulum; all values interpolated linearly at t.
+
+Stepping from standing (issue #12): the double support may also have begun with the recording -- S
+loaded from the start of its load record, no heel contact seen (the toe-off's
+``stance_loaded_from_ns``, from the gait-event stage; flag ``from_recording_start``) -- or be longer
+than ``max_double_support_s``: quiet standing (flag ``after_quiet_standing``). Then [h, t] above is its
+last ``max_double_support_s`` (from the recording start: from the first COM sample known in it), and
+the stance ankle must be at rest there. A toe-off whose stance foot's state is unknown (no heel contact
+of it, and its loads did not show it loaded from the start) gets a reason, never a verdict.
 """
 from __future__ import annotations
 
