@@ -36,7 +36,7 @@
     treadmill_belt_speed_mps: 0.0  # m/s; 0 = overground. On a treadmill: the belt speed (com_xdot is relative to the belt)
     omega_mode: step         # step: omega per step | subject: running mean over the subject's steps (the study's one omega)
     gravity: 9.80665         # m/s^2, standard gravity
-    max_double_support_s: 1.0  # longest double support accepted before a toe-off (s)
+    max_double_support_s: 1.0  # s; a longer double support is quiet standing: omega and the direction from its last 1 s
     topics:
       markers: /mocap/markers
       markers_type: pointcloud2   # pointcloud2 | marker_array
