@@ -15,7 +15,9 @@ the numpy fast paths of bagio. Message types chosen where the contract leaves th
   records.JOINT_NAMES positions (joint centres and foot landmarks) with identity orientation.
   One message per frame, so the COM estimator needs no pairing of two topics.
 - /ballistic/com: sensor_msgs/msg/JointState with the named entries COM_FIELDS: position
-  (m) and velocity (m/s) of each; ``stance`` is 0 unknown, 1 left, 2 right.
+  (m) and velocity (m/s) of each; ``stance`` is 0 unknown, 1 left, 2 right; ``noise_com`` the COM's
+  marker-noise SD after the filter (position m, velocity m/s), ``noise_left``/``noise_right`` the
+  ankles' (position); ``hat_sens_*`` d COM / d HAT COM fraction (position m, velocity m/s).
 - /ballistic/gait_events and /reference/gait_events: diagnostic_msgs/msg/DiagnosticArray,
   one status named 'ballistic_ros/gait_event', values time, foot, kind, source (and, on a toe-off
   whose other foot was loaded from the start of its load record, stance_loaded_from: that time);
@@ -49,7 +51,8 @@ WRENCH_STAMPED = "geometry_msgs/msg/WrenchStamped"
 
 #: Entry names of /ballistic/com (JointState.name), in order.
 COM_FIELDS: tuple[str, ...] = ("com_x", "lab_x", "lab_y", "lab_z", "left_x", "left_y", "left_z",
-                               "right_x", "right_y", "right_z", "stance", "interpolated")
+                               "right_x", "right_y", "right_z", "stance", "interpolated",
+                               "noise_com", "noise_left", "noise_right", "hat_sens_x", "hat_sens_y", "hat_sens_z")
 STANCE_CODE = {None: 0.0, "left": 1.0, "right": 2.0}
 STEP_STATUS_NAME = "ballistic_ros/step"
 EVENT_STATUS_NAME = "ballistic_ros/gait_event"
@@ -392,15 +395,17 @@ def encode_com(sample: ComSample, stance: str | None, com_x: float, com_xdot: fl
         return _COM_STRUCT.pack(
             _CDR_LE, sec, nsec, _COM_MID,
             com_x, *s.lab.tolist(), *s.rel_left.tolist(), *s.rel_right.tolist(), code,
-            1.0 if s.interpolated else 0.0,
+            1.0 if s.interpolated else 0.0, s.noise[0], s.noise[2], s.noise[3], *s.hat_sens.tolist(),
             len(COM_FIELDS),
             com_xdot, *s.lab_vel.tolist(), *s.rel_left_vel.tolist(), *s.rel_right_vel.tolist(), _NAN, _NAN,
+            s.noise[1], _NAN, _NAN, *s.hat_sens_vel.tolist(),
             0)
     except AttributeError:  # array-likes that are not ndarrays
         w = "/ballistic/com: sample"
         s = replace(s, lab=_array(s.lab, w), lab_vel=_array(s.lab_vel, w), rel_left=_array(s.rel_left, w),
                     rel_left_vel=_array(s.rel_left_vel, w), rel_right=_array(s.rel_right, w),
-                    rel_right_vel=_array(s.rel_right_vel, w))
+                    rel_right_vel=_array(s.rel_right_vel, w), noise=_array(s.noise, w),
+                    hat_sens=_array(s.hat_sens, w), hat_sens_vel=_array(s.hat_sens_vel, w))
         return encode_com(s, stance, com_x, com_xdot)
     except _ENCODE_ERRORS as exc:
         raise _encode_error("/ballistic/com", s.stamp_ns, exc) from None
@@ -460,7 +465,9 @@ def decode_com(raw: bytes | memoryview) -> tuple[ComSample, str | None, float, f
     a = np.frombuffer(buf, e.f8, gap + nf, at_pos).astype(np.float64)
     pv, vv = a[:nf], a[gap:]
     com_x, stance_code, interp = float(pv[0]), float(pv[10]), float(pv[11])
-    sample = ComSample(stamp, pv[1:4], vv[1:4], pv[4:7], vv[4:7], pv[7:10], vv[7:10], interp == 1.0)
+    noise = np.array([pv[12], vv[12], pv[13], pv[14]])
+    sample = ComSample(stamp, pv[1:4], vv[1:4], pv[4:7], vv[4:7], pv[7:10], vv[7:10], interp == 1.0, noise,
+                       pv[15:18], vv[15:18])
     return sample, _STANCE_OF.get(stance_code), com_x, float(vv[0])
 
 

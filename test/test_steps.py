@@ -30,7 +30,9 @@ def _samples(t: np.ndarray, x: np.ndarray, xdot: np.ndarray, stance: str, axis: 
         vel = lab_vel - ankle_speed * np.array([axis[0], axis[1], 0.0])  # d/dt (COM - ankle)
         far = np.full(3, 5.0)  # the other ankle: irrelevant
         rl, vl, rr, vr = (rel, vel, far, vel) if stance == "left" else (far, vel, rel, vel)
-        out.append(ComSample(int(round(ti * NS_PER_S)), rel + 1.0, lab_vel, rl, vl, rr, vr))
+        # no marker noise, no model sensitivity: the uncertainty is the event timing's alone
+        out.append(ComSample(int(round(ti * NS_PER_S)), rel + 1.0, lab_vel, rl, vl, rr, vr, False,
+                             np.zeros(4), np.zeros(3), np.zeros(3)))
     return out
 
 
@@ -246,7 +248,7 @@ def test_flags_name_what_qualifies_a_step() -> None:
     s, = _run(StepChecker(_cfg()), normal, events)[0]
     assert s.flags == ""
     bridged = [ComSample(c.stamp_ns, c.lab, c.lab_vel, c.rel_left, c.rel_left_vel, c.rel_right, c.rel_right_vel,
-                         interpolated=1.9 < c.stamp_ns / NS_PER_S < 1.95) for c in normal]
+                         1.9 < c.stamp_ns / NS_PER_S < 1.95, c.noise, c.hat_sens, c.hat_sens_vel) for c in normal]
     s, = _run(StepChecker(_cfg()), bridged, events)[0]
     assert s.flags == "interpolated_com"
     lower = _cfg(marker_set="plug_in_gait_lower")

@@ -68,9 +68,11 @@ def ref_encode_segment_frame(frame: SegmentFrame, **kw: Any) -> bytes:
 
 def ref_joint_state(sample: ComSample, stance: str | None, com_x: float, com_xdot: float,
                     frame_id: str = 'mocap', names: tuple[str, ...] = wire.COM_FIELDS) -> Any:
+    nan = float('nan')
     pos = [com_x, *sample.lab, *sample.rel_left, *sample.rel_right, wire.STANCE_CODE[stance],
-           1.0 if sample.interpolated else 0.0]
-    vel = [com_xdot, *sample.lab_vel, *sample.rel_left_vel, *sample.rel_right_vel, float('nan'), float('nan')]
+           1.0 if sample.interpolated else 0.0, sample.noise[0], sample.noise[2], sample.noise[3], *sample.hat_sens]
+    vel = [com_xdot, *sample.lab_vel, *sample.rel_left_vel, *sample.rel_right_vel, nan, nan,
+           sample.noise[1], nan, nan, *sample.hat_sens_vel]
     return wire._JointState(header=wire.header(sample.stamp_ns, frame_id), name=list(names),
                             position=np.array(pos, dtype=np.float64), velocity=np.array(vel, dtype=np.float64),
                             effort=np.zeros(0, dtype=np.float64))
@@ -101,7 +103,8 @@ def ref_decode_com(raw: bytes) -> tuple[ComSample, str | None, float, float]:
     p, v = np.asarray(msg.position, dtype=np.float64), np.asarray(msg.velocity, dtype=np.float64)
     stance = {1.0: 'left', 2.0: 'right'}.get(float(p[10]))
     sample = ComSample(wire.stamp_of(msg.header), p[1:4].copy(), v[1:4].copy(), p[4:7].copy(), v[4:7].copy(),
-                       p[7:10].copy(), v[7:10].copy(), bool(p[11] == 1.0))
+                       p[7:10].copy(), v[7:10].copy(), bool(p[11] == 1.0),
+                       np.array([p[12], v[12], p[13], p[14]]), p[15:18].copy(), v[15:18].copy())
     return sample, stance, float(p[0]), float(v[0])
 
 
@@ -134,13 +137,16 @@ def rand_frame(rng: np.random.Generator, stamp: int | None = None) -> SegmentFra
 
 
 def com_sample(stamp: int, arrays: list[Any], interpolated: bool = False) -> ComSample:
-    """ComSample(stamp, lab, lab_vel, rel_left, rel_left_vel, rel_right, rel_right_vel, interpolated)."""
-    return ComSample(stamp, *arrays[:6], interpolated)  # type: ignore[call-arg, arg-type, misc]
+    """ComSample(stamp, lab, lab_vel, rel_left, rel_left_vel, rel_right, rel_right_vel, interpolated[, noise,
+    hat_sens, hat_sens_vel])."""
+    return ComSample(stamp, *arrays[:6], interpolated, *arrays[6:9])  # type: ignore[call-arg, arg-type, misc]
 
 
 def rand_com(rng: np.random.Generator, stamp: int | None = None) -> tuple[ComSample, str | None, float, float]:
     stamp = int(rng.integers(-(2**31) * NS_PER_S, (2**31) * NS_PER_S)) if stamp is None else stamp
     arrays = [_sprinkle(rng, rng.normal(size=3)) for _ in range(6)]
+    arrays += [_sprinkle(rng, rng.normal(size=4)), _sprinkle(rng, rng.normal(size=3)),
+               _sprinkle(rng, rng.normal(size=3))]
     sample = com_sample(stamp, arrays, bool(rng.integers(2)))
     stance = [None, 'left', 'right'][int(rng.integers(3))]
     com_x, com_xdot = _sprinkle(rng, rng.normal(size=2), 0.3).tolist()
@@ -164,9 +170,10 @@ def assert_frames_identical(a: SegmentFrame, b: SegmentFrame) -> None:
 def assert_com_identical(a: tuple[Any, ...], b: tuple[Any, ...]) -> None:
     sa, sb = a[0], b[0]
     assert sa.stamp_ns == sb.stamp_ns and sa.interpolated == sb.interpolated
-    for name in ('lab', 'lab_vel', 'rel_left', 'rel_left_vel', 'rel_right', 'rel_right_vel'):
+    for name in ('lab', 'lab_vel', 'rel_left', 'rel_left_vel', 'rel_right', 'rel_right_vel', 'noise', 'hat_sens',
+                 'hat_sens_vel'):
         x, y = getattr(sa, name), getattr(sb, name)
-        assert x.shape == y.shape == (3,) and bits(x) == bits(y), name
+        assert x.shape == y.shape == ((4,) if name == 'noise' else (3,)) and bits(x) == bits(y), name
     assert a[1] == b[1]
     assert bits(a[2]) == bits(b[2]) and bits(a[3]) == bits(b[3])
 
@@ -225,7 +232,8 @@ def test_encoders_accept_array_likes_and_other_dtypes() -> None:
     assert wire.encode_segment_frame(f32) == ref_encode_segment_frame(f32)
     sample, stance, x, xd = rand_com(rng, 77)
     listy = com_sample(77, [list(getattr(sample, n)) for n in
-                            ('lab', 'lab_vel', 'rel_left', 'rel_left_vel', 'rel_right', 'rel_right_vel')],
+                            ('lab', 'lab_vel', 'rel_left', 'rel_left_vel', 'rel_right', 'rel_right_vel',
+                             'noise', 'hat_sens', 'hat_sens_vel')],
                        sample.interpolated)
     assert wire.encode_com(listy, stance, x, xd) == wire.encode_com(sample, stance, x, xd)
     x32: Any = np.float32(0.1)
@@ -316,7 +324,7 @@ def _com_padding(raw: bytes) -> list[tuple[int, int]]:
             spans.append((4 + p, 4 + q))
         p = q
     p = (p + 4 + 7) & ~7 + 0            # position data
-    p += 8 * 12 + 4                     # after the velocity count
+    p += 8 * len(wire.COM_FIELDS) + 4   # after the velocity count
     spans.append((4 + p, 4 + p + 4))
     return spans
 
@@ -380,11 +388,15 @@ def test_com_wrong_names(names: tuple[str, ...]) -> None:
         wire.decode_com(raw)
 
 
-@pytest.mark.parametrize('n_pos,n_vel', [(0, 0), (11, 12), (12, 11), (13, 12), (12, 0)])
+N_COM = len(wire.COM_FIELDS)
+
+
+@pytest.mark.parametrize('n_pos,n_vel', [(0, 0), (N_COM - 1, N_COM), (N_COM, N_COM - 1), (N_COM + 1, N_COM),
+                                         (N_COM, 0)])
 def test_com_wrong_value_counts(n_pos: int, n_vel: int) -> None:
     msg = wire._JointState(header=wire.header(5), name=list(wire.COM_FIELDS),
                            position=np.ones(n_pos), velocity=np.ones(n_vel), effort=np.zeros(0))
-    with pytest.raises(InputError, match=r'/ballistic/com: expected 12 (positions|velocities), got'):
+    with pytest.raises(InputError, match=rf'/ballistic/com: expected {N_COM} (positions|velocities), got'):
         wire.decode_com(bytes(wire.TS.serialize_cdr(msg, wire.JOINT_STATE)))
 
 

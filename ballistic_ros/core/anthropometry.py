@@ -209,3 +209,12 @@ def make_table(name: str, sex: str = "male",
         raise ConfigError(f"anthropometry: segment mass fractions sum to {total:.4f}, expected 1 (±0.01)")
     source = table.source + (" with overrides" if (mass_overrides or com_overrides) else "")
     return SegmentTable(table.name, source, mass, com)
+
+
+def hat_com_fraction_spread(sex: str = "male") -> float:
+    """SD (n - 1) of the HAT COM fraction along mid-hip -> mid-shoulder between the shipped tables
+    (de_leva_1996 of that sex, vicon_pig_fit, study_table1): the model part of a step's uncertainty.
+    0.034 for men (0.641, 0.600, 0.574), 0.061 for women (0.691, 0.600, 0.574)."""
+    fractions = [make_table(name, sex if sex in _DE_LEVA else "male").com_fraction["hat"] for name in TABLES]
+    mean = sum(fractions) / len(fractions)
+    return (sum((f - mean) ** 2 for f in fractions) / (len(fractions) - 1)) ** 0.5

@@ -1,9 +1,10 @@
 """The com_estimator stage: segment frames -> filtered COM relative to each ankle.
 
-Per frame the whole-body COM and both ankle joint centres (9 channels) go through a gap
-filler (short gaps interpolated once closed, flagged) and the fixed-lag zero-phase FIR of
-the study (10 Hz low-pass); velocities are derivatives of the filtered positions. Output
-samples come ``lag`` after their frame, carrying that frame's capture stamp.
+Per frame the whole-body COM, both ankle joint centres and the COM's sensitivity to the HAT COM
+fraction (12 channels) go through a gap filler (short gaps interpolated once closed, flagged) and the
+fixed-lag zero-phase FIR of the study (10 Hz low-pass); velocities are derivatives of the filtered
+positions. Output samples come ``lag`` after their frame, carrying that frame's capture stamp, with the
+marker noise of the COM and the ankles after the filter (:mod:`.noise`, estimated from the raw frames).
 
 Frames that never arrived: up to ``gaps.max_interpolate_s`` of them are slots of the gap
 (one sample each, bridged once the gap closes). A longer stretch without frames (a dropout,
@@ -22,15 +23,23 @@ import numpy as np
 
 from .config import Config, check_marker_rate
 from .filtering import FixedLagFilter, GapFiller, LowpassDesign
-from .records import JOINT_NAMES, NS_PER_S, ComSample, GaitEvent, QualityIssue, SegmentFrame
+from .noise import NoiseEstimator
+from .records import JOINT_NAMES, NAN4, NS_PER_S, SEGMENT_NAMES, ComSample, GaitEvent, QualityIssue, SegmentFrame
 from .segments import segment_masses
 
 _ANKLE_L = JOINT_NAMES.index("ankle_l")
 _ANKLE_R = JOINT_NAMES.index("ankle_r")
+_HIP_L = JOINT_NAMES.index("hip_l")
+_HIP_R = JOINT_NAMES.index("hip_r")
+_HAT = SEGMENT_NAMES.index("hat")
+#: Filtered channels: COM (0:3), left ankle (3:6), right ankle (6:9), d COM / d HAT fraction (9:12).
+CHANNELS = 12
+#: Horizontal values of the noise groups in a channel row: COM x, y; left ankle x, y; right ankle x, y.
+_NOISE_COLUMNS = [0, 1, 3, 4, 6, 7]
 #: Frames used to detect the marker rate from stamps when marker_rate_hz is 0.
 _RATE_FRAMES = 6
-_NAN9 = np.full(9, np.nan)
-_NAN9.setflags(write=False)
+_NAN_ROW = np.full(CHANNELS, np.nan)
+_NAN_ROW.setflags(write=False)
 #: add_channels: the output of a frame that released nothing (shared, never appended to).
 _NOTHING: tuple[list[ComSample], list[QualityIssue]] = ([], [])
 
@@ -59,6 +68,10 @@ class ComEstimator:
         self.cfg = cfg
         self.masses = segment_masses(cfg)
         self._total_mass = float(self.masses.sum())
+        f_hat = cfg.table.com_fraction["hat"]
+        # d(body COM) / d(HAT COM fraction) = (m_hat / M) (HAT end - HAT origin), the vector recovered from
+        # the HAT COM and the mid-hip, where every shipped marker set starts the HAT
+        self._hat_scale = float(self.masses[_HAT]) / self._total_mass / f_hat if f_hat > 0 else 0.0
         self.reset()
 
     # -- state -------------------------------------------------------------------------
@@ -71,7 +84,10 @@ class ComEstimator:
         self._last_stamp: int | None = None
         self._slot_stamp = 0               # stamp of the newest frame that filled a slot
         self._started = False
-        self._meta: Deque[tuple[int, bool]] = deque()  # (stamp, interpolated) of samples in the filter lag
+        # (stamp, interpolated, noise) of the samples in the filter lag
+        self._meta: Deque[tuple[int, bool, np.ndarray]] = deque()
+        self._noise = NoiseEstimator(3)
+        self._noise_now = NAN4
         self._valid_out = False
         self._reported_invalid = False
         self._clear_pushes()
@@ -84,8 +100,10 @@ class ComEstimator:
         self._fs = fs
         self.design = LowpassDesign(fs, self.cfg.cutoff_hz, self.cfg.lag_s)
         self._dt_ns = NS_PER_S / fs
-        self._filter = FixedLagFilter(self.design, 9)
-        self._gaps = GapFiller(int(np.floor(self.cfg.max_interpolate_s * fs + 1e-9)), 9)
+        self._filter = FixedLagFilter(self.design, CHANNELS)
+        self._gaps = GapFiller(int(np.floor(self.cfg.max_interpolate_s * fs + 1e-9)), CHANNELS)
+        self._gain_pos = float(np.sqrt(np.sum(self.design.taps_pos ** 2)))   # white-noise SD gains
+        self._gain_vel = float(np.sqrt(np.sum(self.design.taps_vel ** 2)))
         self._held: Deque[int] = deque()   # stamps of the rows in the gap filler, oldest first
         self._started = True
 
@@ -94,6 +112,7 @@ class ComEstimator:
         self._p_rows: list[np.ndarray] = []
         self._p_stamp: list[int] = []
         self._p_interp: list[bool] = []
+        self._p_noise: list[np.ndarray] = []
         self._p_frame: list[int] = []      # batch frame index whose input released the row
 
     @property
@@ -103,12 +122,14 @@ class ComEstimator:
 
     # -- input -------------------------------------------------------------------------
     def channels_many(self, seg_com: np.ndarray, joints: np.ndarray) -> np.ndarray:
-        """The 9 filtered channels (T, 9) of T frames: seg_com (T, 7, 3), joints (T, 10, 3)."""
+        """The filtered channels (T, CHANNELS) of T frames: seg_com (T, 7, 3), joints (T, 10, 3)."""
         com = self.masses @ seg_com / self._total_mass
-        return np.concatenate([com, joints[:, _ANKLE_L], joints[:, _ANKLE_R]], axis=1)
+        mid_hip = 0.5 * (joints[:, _HIP_L] + joints[:, _HIP_R])
+        hat_sens = (seg_com[:, _HAT] - mid_hip) * self._hat_scale
+        return np.concatenate([com, joints[:, _ANKLE_L], joints[:, _ANKLE_R], hat_sens], axis=1)
 
     def channels(self, frame: SegmentFrame) -> np.ndarray:
-        """The 9 filtered channels of a frame: body COM, left ankle, right ankle (m)."""
+        """The filtered channels of a frame: body COM, left ankle, right ankle (m), HAT sensitivity."""
         return self.channels_many(frame.seg_com[None], frame.joints[None])[0]
 
     def add(self, frame: SegmentFrame) -> tuple[list[ComSample], list[QualityIssue]]:
@@ -138,7 +159,7 @@ class ComEstimator:
 
     def add_channels(self, stamps_ns: Sequence[int],
                      x: np.ndarray) -> list[tuple[list[ComSample], list[QualityIssue]]]:
-        """The kernel: frames given by stamps (T,) and channels (T, 9) (:meth:`channels_many`) ->
+        """The kernel: frames given by stamps (T,) and channels (T, CHANNELS) (:meth:`channels_many`) ->
         per frame, the (samples, issues) that ``add`` of that frame returns."""
         x = np.asarray(x, dtype=float)
         stamps = [int(s) for s in stamps_ns]
@@ -190,7 +211,7 @@ class ComEstimator:
             self._frame_gap(stamp, frame, out)
             index = 0
         for missing in range(self._last_index + 1, index):  # dropped frames -> gaps (bounded above)
-            self._fill(self._t0 + int(round(missing * dt_ns)), _NAN9, frame)
+            self._fill(self._t0 + int(round(missing * dt_ns)), _NAN_ROW, frame)
         self._last_index = index
         self._slot_stamp = stamp
         self._fill(stamp, row, frame)
@@ -201,6 +222,7 @@ class ComEstimator:
         the filter (its owed samples NaN, into frame ``frame``'s output with one WARN) and restart it at
         ``stamp``. The rate and the COM-invalid reporting state carry over."""
         last = self._slot_stamp
+        self._noise.push(_NAN_ROW[_NOISE_COLUMNS])   # no third difference across the gap
         for value, interpolated in self._gaps.flush():     # an open marker gap cannot close now: NaN
             self._release(self._held.popleft(), value, interpolated, frame)
         self._finish(out)
@@ -215,12 +237,17 @@ class ComEstimator:
         self._reported_invalid = True     # the warning above stands for the NaN samples around the gap
         owed = self._filter.flush()       # the outputs still owed: NaN (their windows reach into the gap)
         if owed:
-            nan = np.full((len(owed), 9), np.nan)
+            nan = np.full((len(owed), CHANNELS), np.nan)
             self._emit(nan, nan.copy(), [frame] * len(owed), out)
         self._t0 = stamp
         self._last_index = -1
 
     def _fill(self, stamp: int, row: np.ndarray, frame: int) -> None:
+        self._noise.push(row[_NOISE_COLUMNS])
+        sd = self._noise.sd
+        if np.all(np.isfinite(sd)):
+            self._noise_now = np.array([sd[0] * self._gain_pos, sd[0] * self._gain_vel,
+                                        sd[1] * self._gain_pos, sd[2] * self._gain_pos])
         self._held.append(stamp)
         for value, interpolated in self._gaps.push(row):
             self._release(self._held.popleft(), value, interpolated, frame)
@@ -229,6 +256,7 @@ class ComEstimator:
         self._p_rows.append(row)
         self._p_stamp.append(stamp)
         self._p_interp.append(interpolated)
+        self._p_noise.append(self._noise_now)
         self._p_frame.append(frame)
 
     def _finish(self, out: list[tuple[list[ComSample], list[QualityIssue]]]) -> None:
@@ -238,7 +266,7 @@ class ComEstimator:
         if count == 0:
             return
         pos, vel = self._filter.push_many(self._p_rows)   # it stacks (copies) the rows itself
-        self._meta.extend(zip(self._p_stamp, self._p_interp))
+        self._meta.extend(zip(self._p_stamp, self._p_interp, self._p_noise))
         frames_of = self._p_frame[count - len(pos):]
         self._clear_pushes()
         if len(pos):
@@ -247,17 +275,19 @@ class ComEstimator:
     def _emit(self, pos: np.ndarray, vel: np.ndarray, frames: Sequence[int],
               out: list[tuple[list[ComSample], list[QualityIssue]]] | None,
               tail: list[QualityIssue] | None = None) -> list[ComSample]:
-        """ComSamples (and com_invalid issues) for filter outputs pos/vel (Q, 9), oldest first."""
+        """ComSamples (and com_invalid issues) for filter outputs pos/vel (Q, CHANNELS), oldest first."""
         com, com_v = pos[:, 0:3], vel[:, 0:3]
+        sens, sens_v = pos[:, 9:12], vel[:, 9:12]
         rel_l, rel_lv = com - pos[:, 3:6], com_v - vel[:, 3:6]
         rel_r, rel_rv = com - pos[:, 6:9], com_v - vel[:, 6:9]
         valid = np.logical_and.reduce(np.isfinite(com), axis=1).tolist()
         popleft = self._meta.popleft
         flat: list[ComSample] = []
         issues: list[QualityIssue]
-        for frame, ok, c, cv, rl, rlv, rr, rrv in zip(frames, valid, com, com_v, rel_l, rel_lv, rel_r, rel_rv):
-            stamp, interpolated = popleft()
-            sample = ComSample(stamp, c, cv, rl, rlv, rr, rrv, interpolated)
+        for frame, ok, c, cv, rl, rlv, rr, rrv, hs, hsv in zip(frames, valid, com, com_v, rel_l, rel_lv, rel_r,
+                                                               rel_rv, sens, sens_v):
+            stamp, interpolated, noise = popleft()
+            sample = ComSample(stamp, c, cv, rl, rlv, rr, rrv, interpolated, noise, hs, hsv)
             if out is not None:
                 samples, issues = _entry(out, frame)
                 samples.append(sample)
@@ -293,7 +323,7 @@ class ComEstimator:
         out = box[0][0]
         owed = self._filter.flush()          # the outputs still owed: NaN (incomplete windows)
         if owed:
-            nan = np.full((len(owed), 9), np.nan)
+            nan = np.full((len(owed), CHANNELS), np.nan)
             tail: list[QualityIssue] = []  # the end of input is not a data-quality problem
             out += self._emit(nan, nan.copy(), [0] * len(owed), None, tail)
         return out, issues

@@ -72,6 +72,13 @@ class SegmentFrame:
     missing: tuple[str, ...] = ()
 
 
+#: Unknown noise SDs / model sensitivities (shared, read-only).
+NAN4 = np.full(4, np.nan)
+NAN4.setflags(write=False)
+NAN3 = np.full(3, np.nan)
+NAN3.setflags(write=False)
+
+
 @dataclass(frozen=True)
 class ComSample:
     """Filtered whole-body COM at one marker frame (emitted after the fixed lag).
@@ -79,6 +86,10 @@ class ComSample:
     lab/lab_vel: COM in the lab frame; rel_left/rel_right: COM minus the left/right
     ankle joint centre (lab axes) and their time derivatives. All NaN when invalid.
     interpolated: the frame lies in a short gap that was bridged by interpolation.
+    noise: (4,) marker-noise SDs after the filter, per horizontal axis, estimated from the data:
+    COM position (m), COM velocity (m/s), left ankle position, right ankle position (m); NaN unknown.
+    hat_sens/hat_sens_vel: d(COM)/d(HAT COM fraction) (m per unit fraction) and its time derivative:
+    how the COM moves with the anthropometric model's HAT COM location (model uncertainty).
     """
     stamp_ns: int
     lab: np.ndarray
@@ -88,6 +99,9 @@ class ComSample:
     rel_right: np.ndarray
     rel_right_vel: np.ndarray
     interpolated: bool = False
+    noise: np.ndarray = field(default_factory=lambda: NAN4)
+    hat_sens: np.ndarray = field(default_factory=lambda: NAN3)
+    hat_sens_vel: np.ndarray = field(default_factory=lambda: NAN3)
 
     @property
     def valid(self) -> bool:

@@ -31,6 +31,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from . import pendulum, uncertainty
+from .anthropometry import hat_com_fraction_spread
 from .config import Config
 from .errors import ConfigError
 from .progression import direction_of, heading_of, parse_heading, unit_vector
@@ -48,6 +49,10 @@ _HISTORY_START = 1024
 _REL_L, _VEL_L, _REL_R, _VEL_R, _LAB_VEL = (slice(i, i + 3) for i in range(0, 15, 3))
 _INTERPOLATED = 15   # 1.0 where the sample lies in a bridged marker gap
 _COLUMNS = 16
+#: Columns of the uncertainty inputs kept beside a history row (may be NaN while unknown, so they are kept
+#: out of the rows' validity checks): ComSample.noise (4), hat_sens (3), hat_sens_vel (3).
+_NOISE, _HAT_SENS, _HAT_SENS_VEL = slice(0, 4), slice(4, 7), slice(7, 10)
+_AUX_COLUMNS = 10
 _OMEGA_MODES = ("step", "subject")
 #: A stance ankle moving backwards faster than this over the double support (m/s, relative to the ground
 #: as configured) is not a foot on the ground: a treadmill whose belt speed is not set (the belt carries
@@ -107,6 +112,7 @@ class StepChecker:
         self._omega_sum = 0.0
         self._omega_n = 0
         self._backwards_open = False
+        self._hat_spread = hat_com_fraction_spread(str(cfg.params.get("anthropometry.sex", "male")))
         self._keep_ns = int((cfg.max_double_support_s + _HISTORY_MARGIN_S) * NS_PER_S)
         self.step_count = 0
         self.reset()
@@ -116,6 +122,7 @@ class StepChecker:
         # COM history: rows [_lo, _hi) of a preallocated buffer (compacted when it fills up).
         self._stamp_buf = np.zeros(_HISTORY_START, dtype=np.int64)
         self._row_buf = np.zeros((_HISTORY_START, _COLUMNS))
+        self._aux_buf = np.zeros((_HISTORY_START, _AUX_COLUMNS))
         self._lo = 0
         self._hi = 0
         self._oldest: int | None = None  # stamp of row _lo (a Python int, for the per-sample trim)
@@ -153,6 +160,10 @@ class StepChecker:
         row[_VEL_R] = s.rel_right_vel
         row[_LAB_VEL] = s.lab_vel
         row[_INTERPOLATED] = 1.0 if s.interpolated else 0.0
+        aux = self._aux_buf[hi]
+        aux[_NOISE] = s.noise
+        aux[_HAT_SENS] = s.hat_sens
+        aux[_HAT_SENS_VEL] = s.hat_sens_vel
         self._hi = hi + 1
         if self._oldest is None:
             self._oldest = stamp
@@ -179,7 +190,9 @@ class StepChecker:
         rows = np.zeros((size, _COLUMNS))
         stamps[:n] = self._stamp_buf[lo:hi]
         rows[:n] = self._row_buf[lo:hi]
-        self._stamp_buf, self._row_buf = stamps, rows
+        aux = np.zeros((size, _AUX_COLUMNS))
+        aux[:n] = self._aux_buf[lo:hi]
+        self._stamp_buf, self._row_buf, self._aux_buf = stamps, rows, aux
         self._lo, self._hi = 0, n
         return n
 
@@ -370,6 +383,24 @@ class StepChecker:
         timing_sd = uncertainty.TIMING_SD_S.get(p.toe_off_source, uncertainty.TIMING_SD_S["kinematic"])
         perturbations = [uncertainty.Perturbation("timing", float(vel_t[:2] @ e) * timing_sd,
                                                   xddot * timing_sd, 0.0)]
+        aux = self._aux_buf[self._lo:self._hi]
+        aux_t = aux[a] + frac * (aux[hi] - aux[a])
+        noise = aux_t[_NOISE]
+        ankle_noise = noise[2] if p.stance == "left" else noise[3]
+        # marker noise after the filter: x = (COM - ankle) . e, xdot = COM velocity . e (position and velocity
+        # noise of one symmetric / antisymmetric FIR pair are uncorrelated at the same instant)
+        perturbations += [uncertainty.Perturbation("noise", float(np.hypot(noise[0], ankle_noise)), 0.0, 0.0),
+                          uncertainty.Perturbation("noise", 0.0, float(noise[1]), 0.0)]
+        # the anthropometric model: the HAT COM fraction's spread between the tables moves the COM by
+        # hat_sens per unit fraction, so x, xdot and the pendulum length l (hence omega) move together
+        spread = self._hat_spread
+        sens, sens_v = aux_t[_HAT_SENS], aux_t[_HAT_SENS_VEL]
+        rel_ds = rel[in_ds]
+        sens_ds = aux[in_ds][:, _HAT_SENS]
+        dl = float(np.mean(((rel_ds[:, :2] @ e) * (sens_ds[:, :2] @ e) + rel_ds[:, 2] * sens_ds[:, 2]) / sag))
+        perturbations.append(uncertainty.Perturbation(
+            "model", float(sens[:2] @ e) * spread, float(sens_v[:2] @ e) * spread,
+            -0.5 * omega / float(sag.mean()) * dl * spread))
         unc = uncertainty.propagate(x, xdot, omega, perturbations)
         margin = float(pendulum.capture_margin(x, xdot, omega))
         p_holds = uncertainty.probability_holds(margin, unc.margin_sd)
