@@ -148,16 +148,16 @@ HEIGHT = 0.9
 
 
 def _samples(t: np.ndarray, x: np.ndarray, z: np.ndarray, xdot: np.ndarray,
-             ankle_speed: np.ndarray | None = None) -> list[ComSample]:
+             ankle_speed: np.ndarray | None = None, other: float = 5.0) -> list[ComSample]:
     """ComSamples along +x: COM - right (stance) ankle = (x, 0, z), the COM moving at xdot, the ankle at
-    ``ankle_speed`` (0: at rest)."""
+    ``ankle_speed`` (0: at rest); COM - left ankle = ``other`` in each coordinate."""
     speed = np.zeros_like(t) if ankle_speed is None else ankle_speed
     out = []
     for ti, xi, zi, vi, ai in zip(t, x, z, xdot, speed):
         rel = np.array([xi, 0.0, zi])
         lab_vel = np.array([vi, 0.0, 0.0])
         vel = lab_vel - np.array([ai, 0.0, 0.0])
-        far = np.full(3, 5.0)
+        far = np.full(3, other)
         out.append(ComSample(int(round(ti * NS_PER_S)), rel + 1.0, lab_vel, far, vel, rel, vel))
     return out
 
@@ -217,6 +217,11 @@ def test_from_the_recording_start_the_same_window() -> None:
     assert len(steps) == 1, _messages(issues)
     assert _flags(steps[0]) == ["from_recording_start"]
     assert (steps[0].omega, steps[0].energy) == (ref[0].omega, ref[0].energy)
+    # only the stance ankle's COM values count: the other ankle unknown changes nothing
+    t, _, x, z = _standing_then_step(t_to)
+    xdot = np.where((t >= t_to - 0.5) & (x < 0.2), 0.2, 0.0)
+    blind, issues = _check([toe_off], _samples(t, x, z, xdot, other=float("nan")))
+    assert [(s.omega, s.energy) for s in blind] == [(ref[0].omega, ref[0].energy)], _messages(issues)
 
 
 # -- never guess -----------------------------------------------------------------------------------------------

@@ -289,11 +289,12 @@ class StepChecker:
         missed). None, with the reason as an issue, when it fails."""
         stamps = self._stamp_buf[self._lo:self._hi]
         rows = self._row_buf[self._lo:self._hi]
-        rel_vel = rows[:, _VEL_L] if p.stance == "left" else rows[:, _VEL_R]
+        rel, rel_vel = (rows[:, _REL_L], rows[:, _VEL_L]) if p.stance == "left" else (rows[:, _REL_R], rows[:, _VEL_R])
         lo = int(np.searchsorted(stamps, p.heel_contact_ns, side="left"))
         hi = int(np.searchsorted(stamps, p.toe_off_ns, side="left"))   # first sample >= the toe-off
         when = f"toe-off at {format_time_ns(p.toe_off_ns)} s ({p.side})"
-        known = np.all(np.isfinite(rows[lo:hi + 1]), axis=1)
+        known = np.all(np.isfinite(np.hstack((rel[lo:hi + 1], rel_vel[lo:hi + 1], rows[lo:hi + 1, _LAB_VEL]))),
+                       axis=1)
         if _FROM_START in p.flags and len(known) and not known[0]:
             if not np.any(known[:max(hi - lo, 1)]):
                 issues.append(QualityIssue(p.toe_off_ns, self.node, "WARN",
