@@ -267,8 +267,9 @@ def test_stance_ankle_that_moves_is_not_standing() -> None:
     t, _, x, z = _standing_then_step(t_to)
     swing = np.where((t > t_to - 0.8) & (t < t_to - 0.4), 2.0, 0.0)
     samples = _samples(t, x, z, np.zeros_like(t), ankle_speed=swing)
-    for events in ([GaitEvent(int(1.0e9), "right", "heel_contact"), GaitEvent(int(round(t_to * 1e9)), "left", "toe_off")],
-                   [GaitEvent(int(round(t_to * 1e9)), "left", "toe_off", stance_loaded_from_ns=int(0.5e9))]):
+    toe_off = GaitEvent(int(round(t_to * NS_PER_S)), "left", "toe_off")
+    for events in ([GaitEvent(int(1.0e9), "right", "heel_contact"), toe_off],
+                   [replace(toe_off, stance_loaded_from_ns=int(0.5e9))]):
         steps, issues = _check(events, samples)
         assert steps == []
         assert any("not standing" in q.message and "2.00 m/s" in q.message for q in issues), _messages(issues)

@@ -433,7 +433,8 @@ def generate_stepping(step_length_m: float = 0.5, seed: int = 0, steps: int = 1,
     for plan in plans:
         in_standing &= ~((tl >= plan.t_init) & (tl < plan.t_rest))
     info = {"placement_residual_m": residual, "max_leg_stretch": float(np.max(stretch)),
-            "min_initiation_s": min(p.initiation_s for p in plans), "min_single_support_s": min(p.single_s for p in plans),
+            "min_initiation_s": min(p.initiation_s for p in plans),
+            "min_single_support_s": min(p.single_s for p in plans),
             "min_toe_off_to_rest_s": min(p.post_s for p in plans),
             "min_standing_share": float(min(np.min(share[f][in_standing]) for f in share))}
     return SyntheticGait(
