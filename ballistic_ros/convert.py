@@ -14,7 +14,8 @@ bounded by the pipeline's fixed lag, not by the bag length). There is no science
 One BAG writes into OUT:
 
 - ``steps.csv``: ``step,side,stance,toe_off_time,com_x,com_xdot,omega,energy,margin,holds,energy_sd,p_holds,
-  verdict,flags`` (contract v2), the ``Step.values()`` strings, i.e. exactly the KeyValues of ``/ballistic/steps``.
+  verdict,flags`` (contract v2), then ``energy_sd_timing,energy_sd_noise,energy_sd_model`` (the parts of
+  energy_sd), the ``Step.values()`` strings, i.e. exactly the KeyValues of ``/ballistic/steps``.
 - ``events.csv``: ``time,foot,kind,source`` of every gait event the pipeline emits (what
   ``/ballistic/gait_events`` carries; reference events are listed only when they drive the steps,
   ``events.source: reference``).
@@ -153,7 +154,8 @@ NODE = 'convert'  # QualityIssue.node of the converter's own notes
 NO_STEPS_KEY = 'no_steps'
 
 STEPS_HEADER: tuple[str, ...] = ('step', 'side', 'stance', 'toe_off_time', 'com_x', 'com_xdot', 'omega',
-                                 'energy', 'margin', 'holds', 'energy_sd', 'p_holds', 'verdict', 'flags')
+                                 'energy', 'margin', 'holds', 'energy_sd', 'p_holds', 'verdict', 'flags',
+                                 'energy_sd_timing', 'energy_sd_noise', 'energy_sd_model')
 EVENTS_HEADER: tuple[str, ...] = ('time', 'foot', 'kind', 'source')
 COM_HEADER: tuple[str, ...] = (
     'time', 'stance', 'com_x', 'com_xdot', 'lab_x', 'lab_y', 'lab_z', 'lab_vx', 'lab_vy', 'lab_vz',

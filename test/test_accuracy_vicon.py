@@ -212,7 +212,7 @@ def test_whole_path_import_convert_steps(trials: dict[str, dict[str, Any]], tmp_
     out = tmp_path / "conv"
     assert convert.main([str(trials[name]["bag"]), "-o", str(out), "--params", str(params), "--quiet"]) == 0
     rows = (out / "steps.csv").read_text().splitlines()
-    assert rows[0] == "step,side,stance,toe_off_time,com_x,com_xdot,omega,energy,margin,holds,energy_sd,p_holds,verdict,flags"
+    assert rows[0].startswith("step,side,stance,toe_off_time,com_x,com_xdot,omega,energy,margin,holds,energy_sd,p_holds,verdict,flags")
     assert len(rows) - 1 == len(expected_toe_offs(trials[name], reference_cfg(trials[name])))
 
 

@@ -224,7 +224,9 @@ def _step_fields(row: list[str]) -> dict[str, Any]:
             'toe_off_ns': parse_time_ns(v['toe_off_time']), 'com_x': float(v['com_x']),
             'com_xdot': float(v['com_xdot']), 'omega': float(v['omega']), 'energy': float(v['energy']),
             'margin': float(v['margin']), 'holds': v['holds'] == 'true', 'energy_sd': float(v['energy_sd']),
-            'p_holds': float(v['p_holds']), 'verdict': v['verdict'], 'flags': v['flags']}
+            'p_holds': float(v['p_holds']), 'verdict': v['verdict'], 'flags': v['flags'],
+            'energy_sd_timing': float(v['energy_sd_timing']), 'energy_sd_noise': float(v['energy_sd_noise']),
+            'energy_sd_model': float(v['energy_sd_model'])}
 
 
 def test_phase_portrait_is_a_png(converted: dict[Any, Any]) -> None:

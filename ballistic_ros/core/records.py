@@ -138,6 +138,9 @@ class Step:
     p_holds: float = float("nan")     # probability that the condition holds, given that uncertainty
     verdict: str = "uncertain"        # holds | fails | uncertain (core/uncertainty.verdict)
     flags: str = ""                   # ';'-joined names of what qualifies the verdict (STEP_FLAGS)
+    energy_sd_timing: float = float("nan")  # J/kg, the parts of energy_sd: event timing,
+    energy_sd_noise: float = float("nan")   # marker noise,
+    energy_sd_model: float = float("nan")   # the anthropometric model (HAT COM location)
     heading_deg: float = 0.0  # progression heading used (degrees from +x towards +y)
     heel_contact_ns: int = 0  # stance foot's heel contact opening the double support
 
@@ -158,6 +161,9 @@ class Step:
             "p_holds": format_value(self.p_holds),
             "verdict": self.verdict,
             "flags": self.flags,
+            "energy_sd_timing": format_value(self.energy_sd_timing),
+            "energy_sd_noise": format_value(self.energy_sd_noise),
+            "energy_sd_model": format_value(self.energy_sd_model),
         }
 
     def sentence(self) -> str:

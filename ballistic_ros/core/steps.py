@@ -366,6 +366,7 @@ class StepChecker:
         self._backwards_open = backwards
         in_ds = slice(lo, hi) if stamps[hi] > p.toe_off_ns else slice(lo, hi + 1)
         sag = np.hypot(rel[in_ds, :2] @ e, rel[in_ds, 2])
+        rel_ds = rel[in_ds]
         omega = float(pendulum.natural_frequency(float(sag.mean()), self.cfg.gravity))
         self._omega_sum += omega
         self._omega_n += 1
@@ -390,13 +391,25 @@ class StepChecker:
         ankle_noise = noise[2] if p.stance == "left" else noise[3]
         # marker noise after the filter: x = (COM - ankle) . e, xdot = COM velocity . e (position and velocity
         # noise of one symmetric / antisymmetric FIR pair are uncorrelated at the same instant)
-        perturbations += [uncertainty.Perturbation("noise", float(np.hypot(noise[0], ankle_noise)), 0.0, 0.0),
+        rel_noise = float(np.hypot(noise[0], ankle_noise))
+        perturbations += [uncertainty.Perturbation("noise", rel_noise, 0.0, 0.0),
                           uncertainty.Perturbation("noise", 0.0, float(noise[1]), 0.0)]
+        if self._fixed_e is None:
+            # the detected heading is the direction of the mean (COM - ankle) velocity over the double
+            # support, i.e. of its displacement over T: noise turns it by sqrt(2) sd / (T |v|) radians, which
+            # moves x by the lateral COM - ankle offset times that angle (and xdot, l likewise)
+            span_s = (stamps[min(hi, len(stamps) - 1)] - stamps[lo]) / NS_PER_S
+            mean_vel = vel[lo:hi + 1, :2].mean(axis=0)
+            turn = np.sqrt(2.0) * rel_noise / (span_s * float(np.hypot(*mean_vel))) if span_s > 0 else np.nan
+            side = np.array([-e[1], e[0]])
+            dl_turn = float(np.mean((rel_ds[:, :2] @ e) * (rel_ds[:, :2] @ side) / sag))
+            perturbations.append(uncertainty.Perturbation(
+                "noise", float(rel_t[:2] @ side) * turn, float(lab_vel_t[:2] @ side) * turn,
+                -0.5 * omega / float(sag.mean()) * dl_turn * turn))
         # the anthropometric model: the HAT COM fraction's spread between the tables moves the COM by
         # hat_sens per unit fraction, so x, xdot and the pendulum length l (hence omega) move together
         spread = self._hat_spread
         sens, sens_v = aux_t[_HAT_SENS], aux_t[_HAT_SENS_VEL]
-        rel_ds = rel[in_ds]
         sens_ds = aux[in_ds][:, _HAT_SENS]
         dl = float(np.mean(((rel_ds[:, :2] @ e) * (sens_ds[:, :2] @ e) + rel_ds[:, 2] * sens_ds[:, 2]) / sag))
         perturbations.append(uncertainty.Perturbation(
@@ -412,4 +425,7 @@ class StepChecker:
             energy=float(pendulum.orbital_energy(x, xdot, omega)), margin=margin,
             holds=bool(pendulum.condition_holds(x, xdot, omega)),
             energy_sd=unc.energy_sd, p_holds=p_holds, verdict=uncertainty.verdict(p_holds),
+            energy_sd_timing=unc.energy_sd_by_source.get("timing", 0.0),
+            energy_sd_noise=unc.energy_sd_by_source.get("noise", 0.0),
+            energy_sd_model=unc.energy_sd_by_source.get("model", 0.0),
             flags=";".join(flags), heading_deg=heading_of(e), heel_contact_ns=p.heel_contact_ns)
