@@ -331,3 +331,54 @@ def test_real_trials_raise_no_plausibility_warning(tmp_path: Path, folder: str, 
     flagged = [q.message for q in issues if q.key.startswith(("implausible", "negative_load", "low_load"))]
     assert flagged == []
     assert steps
+
+
+# ------------------------------------------------------------------------------------ live == offline
+def test_live_nodes_equal_the_converter_on_a_faulty_bag(tmp_path: Path, find_executable: Callable[[str], Path],
+                                                        ros_env: dict[str, str]) -> None:
+    """The demo with a marker 10 m off, a 1 s lying cloud and a 1e6 N load sample, replayed through the four
+    nodes (separate processes): the same steps as the converter, value for value, and the gates' warnings
+    on /ballistic/warnings from marker_ingest and gait_events."""
+    pytest.importorskip("rclpy")
+    from live_helpers import NODES, Listener, Procs, offline_steps, wait_pipeline, wait_quiet, wait_until
+    from ballistic_ros.demo import input_topics
+
+    lie = lying_cloud(range(500, 600))
+    spiked: list[int] = []
+
+    def faults(topic: str, k: int, data: bytes) -> bytes:
+        if topic == "/mocap/markers":
+            if k == FRAME:
+                stamp, _f, xyz = bagio.decode_pointcloud_xyz(data)
+                xyz[L_ANK, 0] += 10.0
+                return bagio.encode_pointcloud_xyz(stamp, xyz)
+            return lie(topic, k, data)
+        if topic == "/insole/left/heel" and k >= 200 and not spiked:
+            stamp, frame, _fz = bagio.decode_wrench_fz(data)
+            spiked.append(stamp)
+            return bagio.encode_wrench_fz(stamp, 1e6, frame)
+        return data
+    bag = demo_copy(tmp_path / "bag", raw=faults)
+    params = convert.params_beside(bag)
+    offline = offline_steps(bag, params)
+    assert offline and len(offline) < len(truth())          # the lying second costs steps
+    procs = Procs(find_executable, ros_env, tmp_path / "logs")
+    listener = Listener()
+    try:
+        nodes = list(procs.start_nodes(params).values())
+        wait_pipeline(listener, nodes)
+        player = procs.start("bag_play", str(bag), "--wait-subscribers", "1", "--topics", *input_topics(bag, params))
+        assert player.popen.wait(120.0) == 0, procs.dump()
+        listener.wait_steps(len(offline), timeout=15.0)
+        wait_quiet(lambda: len(listener.steps), quiet=0.4, timeout=5.0)
+        assert listener.steps == offline, procs.dump()
+
+        def warned(node: str, text: str) -> bool:
+            return any(w[1] == f"ballistic_ros/{node}" and text in w[2] for w in listener.warnings)
+        assert wait_until(lambda: warned("marker_ingest", "marker L_ANK implausible since 4.000 s")
+                          and warned("gait_events", "implausible load on /insole/left/heel"), 5.0), \
+            [w[2] for w in listener.warnings]
+        assert all(p.alive() for p in procs.procs if p.name in NODES), procs.dump()
+    finally:
+        listener.close()
+        procs.stop_all()
