@@ -4,7 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ballistic_ros.core.com import ComEstimator, StanceTracker, detect_axis
+from ballistic_ros.core.com import ComEstimator, StanceTracker
+from ballistic_ros.core.progression import direction_of
 from ballistic_ros.core.config import load_config
 from ballistic_ros.core.filtering import LowpassDesign, batch_fill_gaps, filter_batch
 from ballistic_ros.core.records import NS_PER_S, ComSample, GaitEvent, SegmentFrame
@@ -106,4 +107,5 @@ def test_stance_tracker_labels_by_event_time() -> None:
     assert tr.stance_at(int(1.5 * NS_PER_S)) is None
     assert tr.stance_at(int(2.5 * NS_PER_S)) == "right"
     assert tr.stance_at(3 * NS_PER_S) == "left"
-    assert detect_axis(np.array([-0.1, 1.0])) == "+y" and detect_axis(np.array([-1.0, 0.2])) == "-x"
+    np.testing.assert_allclose(direction_of(np.array([-0.6, 0.8])), [-0.6, 0.8])
+    assert direction_of(np.array([0.01, 0.02])) is None  # too slow to have a direction

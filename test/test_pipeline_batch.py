@@ -10,7 +10,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from ballistic_ros.core.com import ComEstimator, StanceTracker, axis_vector, detect_axis
+from ballistic_ros.core.com import ComEstimator, StanceTracker
+from ballistic_ros.core.progression import direction_of
 from ballistic_ros.core.config import load_config
 from ballistic_ros.core.pipeline import Pipeline, Record
 from ballistic_ros.core.records import NS_PER_S, ComSample, GaitEvent, QualityIssue, SegmentFrame, Step
@@ -320,6 +321,7 @@ def test_stance_tracker_label_matches_array_arithmetic() -> None:
     tr.add_event(GaitEvent(0, 'left', 'heel_contact'))
     rng = np.random.default_rng(3)
     vel = np.zeros(2)
+    e = np.array([1.0, 0.0])
     last = None
     for k in range(400):
         rel = rng.normal(0, 0.3, 3)
@@ -336,10 +338,11 @@ def test_stance_tracker_label_matches_array_arithmetic() -> None:
         elif last is None or stamp < last:
             vel = v[:2].copy()
         last = stamp
-        e = axis_vector(detect_axis(vel))
+        found = direction_of(vel)
+        e = found if found is not None else e
         assert stance == 'left'
-        assert np.float64(x).tobytes() == np.float64(rel[:2] @ e).tobytes()
-        assert np.float64(xdot).tobytes() == np.float64(v[:2] @ e).tobytes()
+        assert x == pytest.approx(float(rel[:2] @ e), rel=1e-12, abs=1e-15)
+        assert xdot == pytest.approx(float(v[:2] @ e), rel=1e-12, abs=1e-15)  # lab_vel = v here
 
 
 def test_add_loads_equals_add_load() -> None:

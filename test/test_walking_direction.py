@@ -101,3 +101,19 @@ def test_a_treadmill_walk_gives_the_overground_verdicts(gait: SyntheticGait, bel
     assert result.steps and all("stance_foot_backwards" in s.flags for s in result.steps)
     assert any("treadmill_belt_speed_mps" in i.message for i in result.issues)
     assert not any("stance_foot_backwards" in s.flags for s in over.values())
+
+
+@pytest.mark.parametrize("deg", [20.0, 200.0])
+def test_kinematic_events_take_the_same_heading_definition(gait: SyntheticGait, deg: float) -> None:
+    """progression_axis as a heading in degrees fixes the direction for the kinematic event detector and the
+    checker alike: the same events and energies as with the direction detected from the motion."""
+    markers = _rotated(gait.markers, deg)
+    cfg_detect = load_config(overrides={**gait.params, "events.source": "kinematic"})
+    cfg_fixed = load_config(overrides={**gait.params, "events.source": "kinematic", "progression_axis": deg})
+    a = run_pipeline(cfg_detect, gait.marker_stamps_ns, markers, gait.load_items)
+    b = run_pipeline(cfg_fixed, gait.marker_stamps_ns, markers, gait.load_items)
+    assert len(a.steps) >= len(gait.steps) - 2 and len(b.steps) == len(a.steps)
+    assert [e.stamp_ns for e in b.events] == pytest.approx([e.stamp_ns for e in a.events], abs=2e6)
+    for s, t in zip(a.steps, b.steps):
+        assert abs(s.energy - t.energy) <= 0.002
+        assert "kinematic_events" in t.flags.split(";")

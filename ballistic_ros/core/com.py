@@ -24,6 +24,7 @@ import numpy as np
 from .config import Config, check_marker_rate
 from .filtering import FixedLagFilter, GapFiller, LowpassDesign
 from .noise import NoiseEstimator
+from .progression import belt_speed, direction_of, parse_heading, unit_vector
 from .records import JOINT_NAMES, NAN4, NS_PER_S, SEGMENT_NAMES, ComSample, GaitEvent, QualityIssue, SegmentFrame
 from .segments import segment_masses
 
@@ -330,33 +331,19 @@ class ComEstimator:
 
 
 # ---------------------------------------------------------------------------------------
-_AXES = {"+x": np.array([1.0, 0.0]), "-x": np.array([-1.0, 0.0]),
-         "+y": np.array([0.0, 1.0]), "-y": np.array([0.0, -1.0])}
-
-
-def axis_vector(axis: str) -> np.ndarray:
-    """Unit horizontal vector (2,) of a progression axis name ('+x', '-x', '+y', '-y')."""
-    return _AXES[axis]
-
-
-_AXIS_TUPLES = {k: (float(v[0]), float(v[1])) for k, v in _AXES.items()}
 _NAN = float("nan")
-
-
-def detect_axis(mean_velocity_xy: np.ndarray | Sequence[float]) -> str:
-    """Progression axis from a mean horizontal velocity (m/s): its dominant lab axis and sign."""
-    vx, vy = float(mean_velocity_xy[0]), float(mean_velocity_xy[1])
-    if abs(vx) >= abs(vy):
-        return "+x" if vx >= 0 else "-x"
-    return "+y" if vy >= 0 else "-y"
 
 
 class StanceTracker:
     """Display values for /ballistic/com and com.csv: the current stance foot (the foot
-    of the most recent heel contact) and the COM along progression relative to its ankle.
+    of the most recent heel contact), the COM along progression relative to its ankle (com_x) and
+    the COM velocity along progression relative to the ground (com_xdot: the lab COM velocity, plus
+    the belt speed on a treadmill), as the step checker defines them.
 
-    Progression comes from the parameter, or from a 1 s running mean of the horizontal
-    velocity of COM minus stance ankle (works on treadmills, where the lab COM is still).
+    Progression is a horizontal unit vector: the parameter (a named axis or a heading in degrees), or
+    the direction of a 1 s running mean of the horizontal velocity of COM minus stance ankle (works on
+    treadmills, where the lab COM is still; while that mean is too slow to have a direction, the last
+    direction found, +x before any).
 
     After a gap in the COM samples longer than max(gaps.max_interpolate_s, 1/filter.cutoff_hz) (a
     frame gap of the ComEstimator: a dropout or a clock jump; measured from the newest sample labelled
@@ -371,7 +358,9 @@ class StanceTracker:
     AXIS_TIME_CONSTANT_S = 1.0
 
     def __init__(self, cfg: Config) -> None:
-        self.fixed_axis = cfg.progression_axis
+        heading = parse_heading(cfg.progression_axis)
+        self._fixed_e = None if heading is None else tuple(unit_vector(heading).tolist())
+        self._belt_speed = belt_speed(cfg)
         self._gap_ns = int(round(max(cfg.max_interpolate_s, 1.0 / cfg.cutoff_hz) * NS_PER_S))
         self.reset()
 
@@ -381,6 +370,7 @@ class StanceTracker:
         self._vy = 0.0
         self._last: int | None = None
         self._newest: int | None = None     # newest stamp labelled so far (gap detection)
+        self._e = (1.0, 0.0)                # the last detected direction
 
     def _restart_after(self, before_ns: int) -> None:
         """A COM gap after the sample at before_ns: forget the contacts up to it and the running mean."""
@@ -429,6 +419,7 @@ class StanceTracker:
         else:
             r0, r1 = s.rel_right[:2].tolist()
             v0, v1 = s.rel_right_vel[:2].tolist()
+        g0, g1 = s.lab_vel[:2].tolist()
         last = self._last
         if last is not None and stamp > last:
             a = min(1.0, (stamp - last) / NS_PER_S / self.AXIS_TIME_CONSTANT_S)
@@ -438,5 +429,11 @@ class StanceTracker:
         elif last is None or stamp < last:
             self._vx, self._vy = v0, v1
         self._last = stamp
-        e0, e1 = _AXIS_TUPLES[self.fixed_axis or detect_axis((self._vx, self._vy))]
-        return stance, (0.0 + r0 * e0) + r1 * e1, (0.0 + v0 * e0) + v1 * e1
+        if self._fixed_e is not None:
+            e0, e1 = self._fixed_e
+        else:
+            found = direction_of((self._vx, self._vy))
+            if found is not None:
+                self._e = (float(found[0]), float(found[1]))
+            e0, e1 = self._e
+        return stance, r0 * e0 + r1 * e1, g0 * e0 + g1 * e1 + self._belt_speed

@@ -50,6 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ConfigError, InputError
+from .progression import parse_heading, unit_vector
 from .records import JOINT_NAMES, NS_PER_S, EventKind, Foot, GaitEvent, QualityIssue
 
 NODE = "gait_events"
@@ -63,7 +64,6 @@ _HEEL_R, _TOE_R = JOINT_NAMES.index("heel_r"), JOINT_NAMES.index("toe_r")
 _CHANNELS: tuple[tuple[Foot, EventKind, float, int], ...] = (
     ("left", "heel_contact", 1.0, _HEEL_L), ("left", "toe_off", -1.0, _TOE_L),
     ("right", "heel_contact", 1.0, _HEEL_R), ("right", "toe_off", -1.0, _TOE_R))
-_AXES = {"+x": (1.0, 0.0), "-x": (-1.0, 0.0), "+y": (0.0, 1.0), "-y": (0.0, -1.0)}
 
 
 def _ns(seconds: float) -> int:
@@ -98,9 +98,7 @@ class KinematicEventDetector:
                  min_excursion_m: float = 0.03, refine_heel_contact: bool = True,
                  heel_speed_fraction: float = 0.5, min_walking_speed: float = 0.3,
                  speed_window_s: float = 1.0) -> None:
-        if progression_axis and progression_axis not in _AXES:
-            raise ConfigError(f"progression_axis: expected one of {', '.join(_AXES)} or unset, "
-                              f"got {progression_axis!r}")
+        heading = parse_heading(progression_axis)   # one definition with the step checker (core/progression)
         for key, value in (("window_s", window_s), ("speed_window_s", speed_window_s),
                            ("heel_speed_fraction", heel_speed_fraction)):
             if not (math.isfinite(value) and value > 0):
@@ -108,7 +106,7 @@ class KinematicEventDetector:
         for key, value in (("min_excursion_m", min_excursion_m), ("min_walking_speed", min_walking_speed)):
             if not (math.isfinite(value) and value >= 0):
                 raise ConfigError(f"kinematic events: {key} must be a finite number >= 0, got {value}")
-        self.fixed_axis = (_AXES[progression_axis] if progression_axis else None)
+        self.fixed_axis = None if heading is None else tuple(unit_vector(heading).tolist())
         self.window_ns = _ns(window_s)
         self.min_excursion_m = float(min_excursion_m)
         self.refine_heel_contact = bool(refine_heel_contact)

@@ -21,6 +21,20 @@ _NAMED = {"+x": 0.0, "-x": 180.0, "+y": 90.0, "-y": 270.0}
 MIN_DIRECTION_SPEED_MPS = 0.05
 
 
+#: Fastest belt accepted (m/s): treadmills for gait run up to about 5 m/s; 10 is far beyond walking.
+MAX_BELT_SPEED_MPS = 10.0
+
+
+def belt_speed(cfg: Any) -> float:
+    """``treadmill_belt_speed_mps`` of a Config (m/s, >= 0; 0 = overground): the ground under the stance foot
+    moves backwards along progression at that speed."""
+    value = cfg.params.get("treadmill_belt_speed_mps", 0.0)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < MAX_BELT_SPEED_MPS:
+        raise ConfigError(f"treadmill_belt_speed_mps: expected a belt speed in m/s (0 = overground, "
+                          f"< {MAX_BELT_SPEED_MPS:g}), got {value!r}")
+    return float(value)
+
+
 def parse_heading(value: Any) -> float | None:
     """Heading in degrees (from +x towards +y) of a ``progression_axis`` value; None = detect per step."""
     if value is None or (isinstance(value, str) and value.strip() == ""):

@@ -34,7 +34,7 @@ from . import pendulum, uncertainty
 from .anthropometry import hat_com_fraction_spread
 from .config import Config
 from .errors import ConfigError
-from .progression import direction_of, heading_of, parse_heading, unit_vector
+from .progression import belt_speed, direction_of, heading_of, parse_heading, unit_vector
 from .records import NS_PER_S, ComSample, Foot, GaitEvent, QualityIssue, Step, format_time_ns, other_foot
 
 #: COM history kept beyond the longest double support (s of data time): covers how late the events may
@@ -68,15 +68,6 @@ _AFTER_STANDING = "after_quiet_standing"
 #: it is swinging (a swing foot moves at 2-5 m/s in walking; a planted one at a few mm/s, a rolling stance
 #: foot at +0.05..+0.13 m/s on the Vicon trials), so events of a step were missed: no verdict.
 _STANDING_FOOT_MPS = 1.0
-
-
-def belt_speed(cfg: Config) -> float:
-    """``treadmill_belt_speed_mps`` (m/s, >= 0; 0 = overground)."""
-    value = cfg.params.get("treadmill_belt_speed_mps", 0.0)
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < 10:
-        raise ConfigError(f"treadmill_belt_speed_mps: expected a belt speed in m/s (0 = overground, < 10), "
-                          f"got {value!r}")
-    return float(value)
 
 
 def omega_mode(cfg: Config) -> str:
