@@ -94,7 +94,7 @@ def lying_cloud(frames: range) -> RawFn:
     def f(topic: str, k: int, data: bytes) -> bytes:
         if topic != "/mocap/markers" or k not in frames:
             return data
-        msg = ts.deserialize_cdr(data, wire.POINTCLOUD2)
+        msg: Any = ts.deserialize_cdr(data, wire.POINTCLOUD2)
         msg.is_bigendian = True
         return bytes(ts.serialize_cdr(msg, wire.POINTCLOUD2))
     return f
