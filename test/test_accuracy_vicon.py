@@ -28,7 +28,7 @@ from ballistic_ros.core.config import Config, load_config
 from ballistic_ros.core.events import LoadEventDetector
 from ballistic_ros.core.gait_events import GaitEventStage
 from ballistic_ros.core.pipeline import Pipeline, PipelineResult
-from ballistic_ros.core.records import NS_PER_S, GaitEvent, SegmentFrame, Step
+from ballistic_ros.core.records import JOINT_NAMES, NS_PER_S, GaitEvent, SegmentFrame, Step
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 PIG = DATA / "btkdata_pig"
@@ -65,27 +65,41 @@ def trials(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]
     return out
 
 
-def vicon_com(name: str) -> np.ndarray:
+def vicon_point(name: str, label: str) -> np.ndarray:
+    """A point Vicon Nexus computed (m, lab frame; NaN where Nexus left it empty: exactly 0, 0, 0)."""
     ezc3d = pytest.importorskip("ezc3d")
     c = ezc3d.c3d(str(PIG / name))
     labels = c["parameters"]["POINT"]["LABELS"]["value"]
-    return np.asarray(c["data"]["points"][:3, labels.index("CentreOfMass")].T / 1000.0)
+    xyz = np.asarray(c["data"]["points"][:3, labels.index(label)].T / 1000.0)
+    xyz[np.all(xyz == 0.0, axis=1)] = np.nan
+    return xyz
 
 
-def run(cfg: Config, trial: dict[str, Any], com_override: np.ndarray | None = None) -> PipelineResult:
+def vicon_com(name: str) -> np.ndarray:
+    return vicon_point(name, "CentreOfMass")
+
+
+def run(cfg: Config, trial: dict[str, Any], com_override: np.ndarray | None = None,
+        ankles_override: tuple[np.ndarray, np.ndarray] | None = None) -> PipelineResult:
     """The core Pipeline over the bag's markers and reference events (stamp order, as run_pipeline).
     With com_override, the whole-body COM of every frame is replaced by it (Vicon's), everything else
-    (ankles, filter, steps) unchanged: 'the same computation on Vicon's COM'."""
+    (ankles, filter, steps) unchanged: 'the same computation on Vicon's COM'; with ankles_override the
+    left and right ankle joint centres too (Vicon's LTIO / RTIO)."""
     pipe = Pipeline(cfg)
     stamps = trial["stamps"]
     if com_override is not None:
         model = pipe.segments
         original = model.frame
+        ankle_l, ankle_r = JOINT_NAMES.index("ankle_l"), JOINT_NAMES.index("ankle_r")
 
         def frame(stamp: int, xyz: np.ndarray) -> tuple[SegmentFrame, list[Any]]:
             f, issues = original(stamp, xyz)
             i = int(np.searchsorted(stamps, stamp))
-            return SegmentFrame(stamp, np.tile(com_override[i], (7, 1)), f.seg_axis, f.joints, f.missing), issues
+            joints = f.joints
+            if ankles_override is not None:
+                joints = joints.copy()
+                joints[ankle_l], joints[ankle_r] = ankles_override[0][i], ankles_override[1][i]
+            return SegmentFrame(stamp, np.tile(com_override[i], (7, 1)), f.seg_axis, joints, f.missing), issues
         model.frame = frame  # type: ignore[method-assign,assignment]
     result = PipelineResult()
     refs = sorted(trial["refs"], key=lambda e: e.stamp_ns)
@@ -179,6 +193,30 @@ def test_step_values_against_vicon(trials: dict[str, dict[str, Any]], name: str)
         assert abs(a.energy - b.energy) <= 0.10
         assert 3.0 <= a.omega <= 3.7 and 3.0 <= b.omega <= 3.7
         assert a.holds and b.holds
+
+
+@pytest.mark.parametrize("name", FULL_BODY)
+def test_the_study_state_against_vicon_com_and_ankles(trials: dict[str, dict[str, Any]], name: str) -> None:
+    """Contract v2's step state (x from the stance ankle, xdot the COM velocity over the ground) at our own
+    detected events (the import's events.source: auto), against the same computation on Vicon's
+    CentreOfMass and Vicon's ankle joint centres (LTIO/RTIO): |d xdot| <= 0.05 m/s, |d E| <= 0.07 J/kg."""
+    trial = trials[name]
+    cfg = load_config([str(importer.params_path(trial["bag"]))])
+    assert cfg.events.source == "auto"
+    ours = run(cfg, trial)
+    vic = run(cfg, trial, vicon_com(name), (vicon_point(name, "LTIO"), vicon_point(name, "RTIO")))
+    assert [e.stamp_ns for e in ours.events] == [e.stamp_ns for e in vic.events]
+    a, b = _step_table(ours.steps), _step_table(vic.steps)
+    assert sorted(a) == sorted(b) and len(a) >= 3
+    print()
+    for t in sorted(a):
+        sa, sb = a[t], b[t]
+        print(f"{name} toe-off {t / NS_PER_S:.3f} s ({sa.side}): ours x {sa.com_x:+.3f} m, xdot {sa.com_xdot:.3f} "
+              f"m/s, E {sa.energy:.3f} +/- {sa.energy_sd:.3f} J/kg ({sa.verdict}) | Vicon x {sb.com_x:+.3f}, xdot "
+              f"{sb.com_xdot:.3f}, E {sb.energy:.3f} | d xdot {sa.com_xdot - sb.com_xdot:+.3f} m/s, "
+              f"d E {sa.energy - sb.energy:+.3f} J/kg")
+        assert abs(sa.com_xdot - sb.com_xdot) <= 0.05
+        assert abs(sa.energy - sb.energy) <= 0.07
 
 
 def test_whole_path_import_convert_steps(trials: dict[str, dict[str, Any]], tmp_path: Path) -> None:

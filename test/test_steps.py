@@ -224,7 +224,7 @@ def test_omega_mode_subject_changes_the_energy_by_the_omega_difference_alone() -
 def test_timing_uncertainty_is_de_dt_times_the_event_sd() -> None:
     """A COM moving at constant velocity (no pendulum): dE/dt = xdot (xddot - omega^2 x) = -omega^2 x xdot,
     so the timing part of energy_sd is |omega^2 x xdot| x SD(toe-off time) of the event's source."""
-    from ballistic_ros.core.uncertainty import TIMING_SD_S
+    from ballistic_ros.core.uncertainty import MODEL_AP_SD_M, TIMING_SD_S
     t = np.arange(1.0, 3.0, 1 / FS)
     t_to = 2.0
     x = -0.12 + 0.5 * (t - t_to)
@@ -234,7 +234,10 @@ def test_timing_uncertainty_is_de_dt_times_the_event_sd() -> None:
                   GaitEvent(int(t_to * NS_PER_S), "left", "toe_off", source)]
         steps, _ = _run(StepChecker(_cfg()), samples, events)
         s = steps[0]
-        assert s.energy_sd == pytest.approx(s.omega ** 2 * 0.12 * 0.5 * TIMING_SD_S[source], rel=1e-6)
+        assert s.energy_sd_timing == pytest.approx(s.omega ** 2 * 0.12 * 0.5 * TIMING_SD_S[source], rel=1e-6)
+        # the rest: the models' anterior-posterior spread moves x alone, d E = omega^2 |x| sd
+        assert s.energy_sd_model == pytest.approx(s.omega ** 2 * 0.12 * MODEL_AP_SD_M, rel=1e-6)
+        assert s.energy_sd ** 2 == pytest.approx(s.energy_sd_timing ** 2 + s.energy_sd_model ** 2, rel=1e-9)
         assert (f"{source}_events" in s.flags.split(";")) == (source != "load")
 
 

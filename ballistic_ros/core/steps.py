@@ -406,6 +406,7 @@ class StepChecker:
         perturbations.append(uncertainty.Perturbation(
             "model", float(sens[:2] @ e) * spread, float(sens_v[:2] @ e) * spread,
             -0.5 * omega / float(sag.mean()) * dl * spread))
+        perturbations.append(uncertainty.Perturbation("model", uncertainty.MODEL_AP_SD_M, 0.0, 0.0))
         unc = uncertainty.propagate(x, xdot, omega, perturbations)
         margin = float(pendulum.capture_margin(x, xdot, omega))
         p_holds = uncertainty.probability_holds(margin, unc.margin_sd)

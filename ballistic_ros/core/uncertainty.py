@@ -7,7 +7,8 @@ are independent, so the variances add (first order). Sources (contract v2 ``ener
   trajectory, (dx, dxdot) = (d/dt x, d/dt xdot) x SD (dE/dt = xdot (xddot - omega^2 x), 2-4 J/kg/s);
 - marker noise, propagated through the low-pass filter and its velocity (estimated from the data by the COM
   estimator, :class:`~ballistic_ros.core.records.ComSample` ``noise``);
-- the anthropometric model: the spread of the HAT COM location between the tables this package ships.
+- the anthropometric model: the spread of the HAT COM location between the tables this package ships, and
+  the anterior-posterior spread between COM models (:data:`MODEL_AP_SD_M`).
 
 ``p_holds`` is the probability that the condition (margin > 0) holds, the margin taken as normal with its
 standard uncertainty; the verdict is ``holds`` / ``fails`` when ``p_holds`` is outside
@@ -27,6 +28,13 @@ from typing import NamedTuple
 #: normal error; reference (annotated) events, 100 Hz frame resolution (10 ms / sqrt(12) = 2.9 ms) plus
 #: the annotation's own spread -> 5 ms.
 TIMING_SD_S = {"load": 0.008, "kinematic": 0.016, "reference": 0.005}
+
+#: Anterior-posterior SD (m) of the whole-body COM between established COM models, beyond what the tables'
+#: HAT COM fractions say (they all put the HAT COM on the hip-shoulder line): on the three btkdata_pig
+#: full-body trials this package's 7-segment COM lies 25-41 mm behind Vicon Plug-in Gait's (whose thorax,
+#: head and arm segments carry the upper-body mass forward of that line), so each model is taken as
+#: +/- 20 mm (1 SD) of the other along progression. It moves x only (a near-constant offset).
+MODEL_AP_SD_M = 0.020
 
 #: The verdict is ``uncertain`` while P_UNCERTAIN_LOW < p_holds < P_UNCERTAIN_HIGH.
 P_UNCERTAIN_LOW = 0.025
