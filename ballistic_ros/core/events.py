@@ -370,7 +370,6 @@ class LoadEventDetector:
         self.reset()
         return [], issues
 
-
     def loaded_from_start(self, foot: Foot) -> int | None:
         """(helper F, stepping from standing) The stamp at which the foot's initial state was decided loaded
         -- it was loaded when its loads started (the recording start, or this detector's last reset) -- or
