@@ -257,3 +257,15 @@ def test_flags_name_what_qualifies_a_step() -> None:
     lower = _cfg(marker_set="plug_in_gait_lower")
     s, = _run(StepChecker(lower), normal, events)[0]
     assert s.flags == "hat_approximated"
+
+
+@pytest.mark.parametrize("params, name", [({"omega_mode": "trial"}, "omega_mode"),
+                                          ({"treadmill_belt_speed_mps": -1.0}, "treadmill_belt_speed_mps"),
+                                          ({"treadmill_belt_speed_mps": "fast"}, "treadmill_belt_speed_mps"),
+                                          ({"progression_axis": "north"}, "progression_axis"),
+                                          ({"plausibility.max_load_bw": -2.0}, "plausibility.max_load_bw")])
+def test_step_parameters_are_refused_when_the_config_is_loaded(params: dict, name: str) -> None:
+    """Refused by load_config itself (so a node refuses them at start, exit 2, as the offline tools do)."""
+    from ballistic_ros.core.errors import ConfigError
+    with pytest.raises(ConfigError, match=name):
+        _cfg(**params)

@@ -32,7 +32,8 @@ from .anthropometry import SegmentTable, make_table
 from .errors import ConfigError
 from . import regressions  # noqa: F401  (registers the marker-set regression functions)
 from .markerset import MarkerSet
-from .progression import parse_heading
+from .plausibility import LoadLimits, MarkerLimits
+from .progression import MAX_BELT_SPEED_MPS, parse_heading
 from .records import Foot
 
 _AXES = ("+x", "-x", "+y", "-y")
@@ -447,6 +448,14 @@ def check_marker_rate(rate_hz: float, cutoff_hz: float, lag_s: float, detected: 
                           f"half a period of the cut-off)")
 
 
+def _stage_choice(params: Mapping[str, Any], key: str, choices: tuple[str, ...]) -> str:
+    """A string parameter that must be one of ``choices``."""
+    value = params.get(key, choices[0])
+    if not isinstance(value, str) or value not in choices:
+        raise ConfigError(f"{key}: expected one of {', '.join(choices)}, got {value!r}")
+    return value
+
+
 def resolve(flat: Mapping[str, Any]) -> Config:
     """Validate resolved flat parameters into a Config (ConfigError names the parameter)."""
     p = dict(flat)
@@ -488,6 +497,14 @@ def resolve(flat: Mapping[str, Any]) -> Config:
     raw_axis = p.get("progression_axis")
     axis = "" if raw_axis is None else str(raw_axis).strip()
     parse_heading(axis)  # a named axis or a heading in degrees (ConfigError otherwise)
+    # the stages' own parameters, validated here too so that nodes and tools refuse them alike at start
+    MarkerLimits.from_params(p, gap)
+    LoadLimits.from_params(p)
+    _stage_choice(p, "omega_mode", ("step", "subject"))
+    belt = p.get("treadmill_belt_speed_mps", 0.0)
+    if isinstance(belt, bool) or not isinstance(belt, (int, float)) or not 0 <= belt < MAX_BELT_SPEED_MPS:
+        raise ConfigError(f"treadmill_belt_speed_mps: expected a belt speed in m/s (0 = overground, "
+                          f"< {MAX_BELT_SPEED_MPS:g}), got {belt!r}")
     topics = _topics(p)
     return Config(
         subject_id=subject_id, body_mass_kg=mass, height_m=height,
