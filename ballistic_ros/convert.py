@@ -52,6 +52,10 @@ energy_sd is the sample SD, empty below two steps; note: why 0 steps, an output 
 ``--jobs N`` converts N bags at a time in worker processes. A bag that fails leaves no directory, is marked
 ``failed`` with its reason in the summary and on stderr (one line per failed bag), and the exit status is 2.
 
+``omega_mode: subject``: the steps use the subject's omega over the whole trial (the mean of the steps' own
+omegas, found by a first pass over the bag: the study's one omega per subject); the live checker, which
+cannot see the whole trial, uses the running mean of the steps so far instead.
+
 Parameters: ``--params FILE`` (ROS 2 params-file YAML, overlaying the packaged defaults) for every bag.
 Without it, each bag uses the params file beside it if there is one: ``<bag dir>.yaml`` for a bag
 directory (``bags/demo`` -> ``bags/demo.yaml``, what ``ballistic-import`` and the demo-bag maker write), or
@@ -664,6 +668,14 @@ def convert_steps(bag: str | os.PathLike[str], cfg: Config | None = None) -> lis
     return [r for r in iter_records(bag, cfg) if isinstance(r, Step)]
 
 
+def trial_omega(bag: str | os.PathLike[str], cfg: Config) -> float | None:
+    """omega_mode subject offline: the subject's omega over the whole trial, the mean of its steps' own
+    omegas (a first pass over the bag; the study's one omega per subject, section 3.2.3). None without steps
+    (the running mean then applies, as live)."""
+    omegas = [s.omega_step for s in convert_steps(bag, cfg)]
+    return float(np.mean(omegas)) if omegas else None
+
+
 # =============================================================================================== outputs
 def _b(v: bool) -> str:
     return 'true' if v else 'false'
@@ -968,7 +980,8 @@ def convert_bag(bag: str | os.PathLike[str], out_dir: str | os.PathLike[str], cf
     plan = plan_bag(bag, cfg)
     out = Path(out_dir)
     out.mkdir()
-    pipe = Pipeline(cfg, label_com=not per_message)
+    subject_omega = trial_omega(bag, cfg) if cfg.params.get('omega_mode') == 'subject' else None
+    pipe = Pipeline(cfg, label_com=not per_message, subject_omega=subject_omega)
     store = bagio.bag_typestore(plan.bag) if with_inputs else None
     summary = BagSummary(_bag_name(plan.bag))
     copy_notes: list[str] = []

@@ -62,12 +62,13 @@ class Pipeline:
     LabeledCom appended to :attr:`labeled` (the caller pops them): the labels a caller gets by calling
     :meth:`label` right after each per-frame call, whatever the size of the batches."""
 
-    def __init__(self, cfg: Config, *, label_com: bool = False) -> None:
+    def __init__(self, cfg: Config, *, label_com: bool = False, subject_omega: float | None = None) -> None:
+        """``subject_omega``: see :class:`~.steps.StepChecker` (omega_mode subject, offline)."""
         self.cfg = cfg
         self.segments = SegmentModel(cfg)
         self.com = ComEstimator(cfg)
         self.events = make_event_stage(cfg)
-        self.checker = StepChecker(cfg)
+        self.checker = StepChecker(cfg, subject_omega)
         self.stance = StanceTracker(cfg)
         self.reference_events: list[GaitEvent] = []
         self.label_com = label_com

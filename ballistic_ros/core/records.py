@@ -143,6 +143,7 @@ class Step:
     energy_sd_model: float = float("nan")   # the anthropometric model (HAT COM location)
     heading_deg: float = 0.0  # progression heading used (degrees from +x towards +y)
     heel_contact_ns: int = 0  # stance foot's heel contact opening the double support
+    omega_step: float = float("nan")  # 1/s, this step's own omega (= omega unless omega_mode is subject)
 
     def values(self) -> dict[str, str]:
         """The KeyValue pairs of the contract (v2), as decimal strings, in contract order."""

@@ -94,8 +94,11 @@ class StepChecker:
 
     node = "checker"
 
-    def __init__(self, cfg: Config) -> None:
+    def __init__(self, cfg: Config, subject_omega: float | None = None) -> None:
+        """``subject_omega`` (omega_mode subject, offline): the subject's omega over the whole trial, used for
+        every step instead of the running mean (ballistic-convert's second pass)."""
         self.cfg = cfg
+        self._subject_omega = subject_omega
         heading = parse_heading(cfg.progression_axis)
         self._fixed_e = None if heading is None else unit_vector(heading)
         self._belt_speed = belt_speed(cfg)
@@ -361,8 +364,9 @@ class StepChecker:
         omega = float(pendulum.natural_frequency(float(sag.mean()), self.cfg.gravity))
         self._omega_sum += omega
         self._omega_n += 1
+        omega_step = omega
         if self._omega_mode == "subject":
-            omega = self._omega_sum / self._omega_n
+            omega = self._omega_sum / self._omega_n if self._subject_omega is None else self._subject_omega
         if np.any(rows[lo:hi + 1, _INTERPOLATED] > 0):
             flags.append("interpolated_com")
         for source in sorted({p.toe_off_source, p.heel_contact_source} - {"load"}):
@@ -420,4 +424,5 @@ class StepChecker:
             energy_sd_timing=unc.energy_sd_by_source.get("timing", 0.0),
             energy_sd_noise=unc.energy_sd_by_source.get("noise", 0.0),
             energy_sd_model=unc.energy_sd_by_source.get("model", 0.0),
-            flags=";".join(flags), heading_deg=heading_of(e), heel_contact_ns=p.heel_contact_ns)
+            flags=";".join(flags), heading_deg=heading_of(e), heel_contact_ns=p.heel_contact_ns,
+            omega_step=omega_step)
