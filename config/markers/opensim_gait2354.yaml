@@ -8,7 +8,7 @@
 #           Toe.Tip): affine(...) weights calibrated on subject01_static.trc (which has Knee.Lat/Med and
 #           Ankle.Lat/Med), calibrated anatomical landmarks after Cappozzo et al. (1995). SUBJECT-SPECIFIC:
 #           valid for this subject's marker placement only.
-#   foot  - Heel -> Toe.Tip; HAT mid-hip -> mid-acromion (de Leva HAT COM fraction 0.60 applies).
+#   foot  - Heel -> Toe.Tip; HAT mid-hip -> mid-acromion (the de Leva HAT COM fraction of hip -> shoulder applies).
 /**:
   ros__parameters:
     markers:

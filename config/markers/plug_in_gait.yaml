@@ -6,7 +6,7 @@
 # On the btkdata_pig trials these reproduce Vicon's own LFEP/LFEO/LTIO outputs to <= 1.3 mm.
 # Foot = HEE -> TOE (de Leva's foot is heel -> toe tip; TOE sits on the 2nd metatarsal head).
 # HAT = mid-hip (mean of the hip joint centres) -> mid-shoulder (mean of LSHO/RSHO), as in sagittal14, so
-# that the de Leva HAT COM fraction (0.60 of hip -> shoulder, core/anthropometry.py) applies. The head
+# that the de Leva HAT COM fraction (0.641 / 0.691 of hip -> shoulder, core/anthropometry.py) applies. The head
 # (LFHD/RFHD/LBHD/RBHD), C7, T10, CLAV, STRN, RBAK and arm markers are carried in the point cloud but not
 # needed by the 7-segment model (they may be missing freely).
 # Subject measurements (subject_measurements.*, m): leg_length_l_m, leg_length_r_m, inter_asis_m,

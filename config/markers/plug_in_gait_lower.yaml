@@ -4,7 +4,7 @@
 # HAT APPROXIMATION (flagged in every output: markers.approximations): with no trunk markers the HAT runs
 # from the mid-hip straight up (lab z) by the trunk length, trunk_top(mid_hip): subject_measurements.
 # trunk_length_m, else 0.575 x mean leg length, else 0.52 m (ratios measured on the btkdata_pig full-body
-# trials; see core/regressions.py). The HAT COM then sits 0.60 of that length above the mid-hip, exactly
+# trials; see core/regressions.py). The HAT COM then sits the table's fraction of that length above the mid-hip, exactly
 # above it horizontally: trunk lean is not seen, so the horizontal COM is less accurate than with the
 # full-body set (figures in the README).
 /**:
