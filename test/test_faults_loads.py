@@ -257,3 +257,37 @@ def test_no_step_note_names_the_stage_that_came_up_empty() -> None:
     gone[:, 4] = np.nan                                                  # the left ankle never seen
     note = _note(cfg, g.load_items, gone) or ""
     assert "COM was invalid during every double support" in note and f"0 of " in note, note
+
+
+def test_every_load_sample_sent_twice_is_one_warning_per_sensor() -> None:
+    """A driver that sends each load sample twice: one warning per sensor and episode (it was one per
+    sample), the same events as the clean loads, sample by sample and in bulk alike."""
+    gait = _gait()
+    cfg = load_config(overrides=gait.params)
+    twice = [item for item in gait.load_items for _ in range(2)]
+    clean = run_pipeline(cfg, gait.marker_stamps_ns, gait.markers, gait.load_items)
+    doubled = run_pipeline(cfg, gait.marker_stamps_ns, gait.markers, twice)
+    repeats = [i for i in doubled.issues if i.message.startswith("repeated load stamp")]
+    assert sorted(i.values["sensor"] for i in repeats) == sorted({t for t, _, _ in gait.load_items})
+    assert [(e.stamp_ns, e.foot, e.kind) for e in doubled.events] == [(e.stamp_ns, e.foot, e.kind)
+                                                                      for e in clean.events]
+    # bulk: the gait-event stage fed 0.1 s batches per topic gives the same issues
+    per_sample, bulk = GaitEventStage(cfg), GaitEventStage(cfg)
+    a: list[QualityIssue] = []
+    b: list[QualityIssue] = []
+    for topic, stamp, fz in twice:
+        a += per_sample.add_load(topic, stamp, fz)[1]
+    by_topic: dict[str, list[tuple[int, float]]] = {}
+    for topic, stamp, fz in twice:
+        by_topic.setdefault(topic, []).append((stamp, fz))
+    t0 = min(s for _, s, _ in twice)
+    t_end = max(s for _, s, _ in twice)
+    edge = t0
+    while edge <= t_end:
+        for topic, rows in by_topic.items():
+            part = [(s, v) for s, v in rows if edge <= s < edge + NS_PER_S // 10]
+            if part:
+                b += bulk.add_loads(topic, np.array([s for s, _ in part]), np.array([v for _, v in part]))[1]
+        edge += NS_PER_S // 10
+    keys = lambda issues: sorted(i.key for i in issues if i.message.startswith("repeated"))  # noqa: E731
+    assert keys(a) == keys(b) and len(keys(a)) == len(by_topic)

@@ -23,7 +23,8 @@ Documented choices
   silent (one WARN per episode) and leaves its foot's watermark so the foot's other sensors keep
   working. When it catches up it rejoins; its samples at or before the foot's processed time are
   dropped (one WARN per episode).
-- A sensor's stamps must increase: a repeated stamp is dropped (WARN once per episode); a stamp
+- A sensor's stamps must increase: a repeated stamp is dropped (WARN once per episode, which ends after
+  ``REPEAT_EPISODE_S`` without a repeat); a stamp
   going backwards (bag loop, restarted source) resets the whole detector (WARN), so no event spans
   the discontinuity.
 - flush() confirms nothing: pending candidates and samples held by the watermark are dropped (live
@@ -60,6 +61,10 @@ from .records import NS_PER_S, EventKind, Foot, GaitEvent, Level, QualityIssue
 
 #: QualityIssue.node of this stage.
 NODE = "gait_events"
+#: A sensor that repeats samples is one warning per episode; the episode ends after this long (s of data
+#: time) without a repeat (the kinematic detector's rule for repeated landmark frames).
+REPEAT_EPISODE_S = 1.0
+_REPEAT_EPISODE_NS = int(REPEAT_EPISODE_S * NS_PER_S)
 _FEET: tuple[Foot, ...] = ("left", "right")
 
 FootState = Literal["unknown", "unloaded", "loaded"]
@@ -159,6 +164,7 @@ class _Sensor:
     negative_since: int = 0             # first stamp of the current run of negative samples
     negative_last: int | None = None    # stamp of the last negative sample
     unusable_until: int | None = None   # after a sustained negative load: samples up to here are not used
+    repeat_ns: int | None = None        # stamp of the last repeated sample (the repeat episode)
     track: _FootTrack | None = None
     # issue episode keys (built once)
     k_malformed: str = ""
@@ -463,13 +469,14 @@ class LoadEventDetector:
                     {"sensor": sensor, "from": str(last), "to": str(stamp)}))
                 s = self._sensors[sensor]
             else:
+                s.repeat_ns = stamp
                 if s.k_duplicate not in self._open_issues:
                     self._issue(issues, s.k_duplicate, stamp,
-                                f"repeated load stamp {_seconds(stamp)} s on {s.name}: sample dropped",
-                                sensor=s.name)
+                                f"repeated load stamp {_seconds(stamp)} s on {s.name}: sample dropped (and "
+                                f"every repeat until {REPEAT_EPISODE_S:g} s without one)", sensor=s.name)
                 return
         open_issues = self._open_issues
-        if open_issues:
+        if open_issues and (s.repeat_ns is None or stamp - s.repeat_ns > _REPEAT_EPISODE_NS):
             open_issues.discard(s.k_duplicate)
         s.last_ns = stamp
         if self._first_ns is None:
@@ -592,11 +599,12 @@ class LoadEventDetector:
                   values: np.ndarray, i: int, end: int, events: list[GaitEvent], at: list[int]) -> None:
         """add() of samples i..end-1 of a clean run: queue them, then process their foot."""
         open_issues = self._open_issues
+        last = stl[end - 1]
         if open_issues:
             open_issues.discard(s.k_malformed)
-            open_issues.discard(s.k_duplicate)
+            if s.repeat_ns is None or last - s.repeat_ns > _REPEAT_EPISODE_NS:
+                open_issues.discard(s.k_duplicate)
             open_issues.discard(s.k_late)
-        last = stl[end - 1]
         s.last_ns = last
         if self._newest_ns is None or last > self._newest_ns:
             self._newest_ns = last
