@@ -244,7 +244,10 @@ def test_parameter_invalid_at_the_detected_rate_exits_2(procs: Procs, listener: 
     params = _lag_too_short(tmp_path)
     ingest = procs.start('marker_ingest', '--ros-args', '--params-file', str(params))
     com = procs.start('com_estimator', '--ros-args', '--params-file', str(params))
-    assert wait_until(lambda: 'connected: /ballistic/segment_frame' in com.output() or not com.alive(), WAIT_S), \
+    # the node's inputs connected and its warnings matched by this test's listener (a subscriber still being
+    # discovered when the node exits could miss the ERROR)
+    assert wait_until(lambda: ('connected: /ballistic/segment_frame' in com.output()
+                               and 'matched: /ballistic/warnings' in com.output()) or not com.alive(), WAIT_S), \
         procs.dump()
     procs.start('bag_play', str(DEMO), '--wait-subscribers', '1', '--topics', '/mocap/markers')
     assert _exit_status(com, procs) == 2, com.output()

@@ -596,9 +596,15 @@ def _end(code: int, exit_process: bool) -> int:
 
 
 def _await_acks(node: BallisticNode) -> None:
-    """Give a failing node's ERROR warning time (at most ACK_WAIT_S) to reach its subscribers."""
+    """Give a failing node's ERROR warning time (at most ACK_WAIT_S) to reach its subscribers: one still
+    being discovered gets it from the transient-local history while this writer lives, so with no matched
+    subscriber yet the node first waits (within the same budget) for one."""
+    deadline = time.monotonic() + ACK_WAIT_S
     try:
-        node.warnings_pub.wait_for_all_acked(Duration(nanoseconds=int(ACK_WAIT_S * NS_PER_S)))
+        while node.warnings_pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        left = max(deadline - time.monotonic(), 0.0)
+        node.warnings_pub.wait_for_all_acked(Duration(nanoseconds=int(left * NS_PER_S)))
     except Exception:  # noqa: BLE001 - exiting anyway
         pass
 
