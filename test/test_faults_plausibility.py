@@ -292,7 +292,8 @@ def test_no_false_alarm_on_noisy_fast_markers() -> None:
 
 
 def test_gates_are_parameters() -> None:
-    """Each gate is a parameter (0 or false turns it off), refused with its name when invalid."""
+    """Each gate is a parameter (0 or false turns it off), refused with its name when invalid (by load_config, so
+    nodes and tools refuse it at start alike)."""
     cfg, _, stamps, xyz = _walk()
     xyz = xyz.copy()
     xyz[100, 4, 0] += 100.0
@@ -302,9 +303,8 @@ def test_gates_are_parameters() -> None:
     assert issues == [] and not frames[100].missing
     for key, value in [("plausibility.max_marker_speed_mps", -1.0), ("plausibility.max_abs_coordinate_m", "far"),
                        ("plausibility.body_checks", "yes")]:
-        bad = load_config(overrides={**dict(cfg.params), key: value})
-        with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
-            SegmentModel(bad)
+        with pytest.raises(ConfigError, match=key.replace(".", r"\.")):   # refused when the config is loaded
+            load_config(overrides={**dict(cfg.params), key: value})
 
 
 # ------------------------------------------------------------------------------------ real lab trials
