@@ -124,10 +124,12 @@ class ComEstimator:
     # -- input -------------------------------------------------------------------------
     def channels_many(self, seg_com: np.ndarray, joints: np.ndarray) -> np.ndarray:
         """The filtered channels (T, CHANNELS) of T frames: seg_com (T, 7, 3), joints (T, 10, 3)."""
-        com = self.masses @ seg_com / self._total_mass
-        mid_hip = 0.5 * (joints[:, _HIP_L] + joints[:, _HIP_R])
-        hat_sens = (seg_com[:, _HAT] - mid_hip) * self._hat_scale
-        return np.concatenate([com, joints[:, _ANKLE_L], joints[:, _ANKLE_R], hat_sens], axis=1)
+        out = np.empty((len(seg_com), CHANNELS))
+        out[:, 0:3] = self.masses @ seg_com / self._total_mass
+        out[:, 3:6] = joints[:, _ANKLE_L]
+        out[:, 6:9] = joints[:, _ANKLE_R]
+        out[:, 9:12] = (seg_com[:, _HAT] - 0.5 * (joints[:, _HIP_L] + joints[:, _HIP_R])) * self._hat_scale
+        return out
 
     def channels(self, frame: SegmentFrame) -> np.ndarray:
         """The filtered channels of a frame: body COM, left ankle, right ankle (m), HAT sensitivity."""
@@ -223,7 +225,7 @@ class ComEstimator:
         the filter (its owed samples NaN, into frame ``frame``'s output with one WARN) and restart it at
         ``stamp``. The rate and the COM-invalid reporting state carry over."""
         last = self._slot_stamp
-        self._noise.push(_NAN_ROW[_NOISE_COLUMNS])   # no third difference across the gap
+        self._noise.push([float("nan")])   # no third difference across the gap
         for value, interpolated in self._gaps.flush():     # an open marker gap cannot close now: NaN
             self._release(self._held.popleft(), value, interpolated, frame)
         self._finish(out)
@@ -244,11 +246,15 @@ class ComEstimator:
         self._last_index = -1
 
     def _fill(self, stamp: int, row: np.ndarray, frame: int) -> None:
-        self._noise.push(row[_NOISE_COLUMNS])
-        sd = self._noise.sd
-        if np.all(np.isfinite(sd)):
+        noise = self._noise
+        version = noise.version
+        r = row.tolist()
+        noise.push([r[i] for i in _NOISE_COLUMNS])
+        if noise.version != version and np.all(np.isfinite(noise.sd)):
+            sd = noise.sd
             self._noise_now = np.array([sd[0] * self._gain_pos, sd[0] * self._gain_vel,
                                         sd[1] * self._gain_pos, sd[2] * self._gain_pos])
+            self._noise_now.setflags(write=False)
         self._held.append(stamp)
         for value, interpolated in self._gaps.push(row):
             self._release(self._held.popleft(), value, interpolated, frame)

@@ -16,39 +16,48 @@ import numpy as np
 D3_VARIANCE = 20.0
 #: Normal-consistent factor from the median absolute value to the SD (1 / Phi^-1(3/4)).
 MAD_TO_SD = 1.4826
-#: Third differences (per channel group, both horizontal axes pooled) the estimate is taken over.
-WINDOW = 2048
-#: Recompute the estimate every this many new values (and at 32, 64 before the first full update).
+#: Frames of third differences (both horizontal axes of a group pooled: twice as many values) the estimate
+#: is taken over.
+WINDOW = 1024
+#: Recompute the estimate every this many new values of a group (and at 32, 64 before the first full update).
 UPDATE_EVERY = 128
 MIN_VALUES = 32
 
 
 class NoiseEstimator:
-    """Streaming noise SDs of ``groups`` channel groups, each pushed as its horizontal (x, y) values."""
+    """Streaming noise SDs of ``groups`` channel groups, each pushed as its horizontal (x, y) values.
+
+    Plain floats per frame (a live node pushes one frame at a time: numpy's per-call overhead would be most
+    of the cost); numpy only for the median, every UPDATE_EVERY values. ``version`` counts the updates."""
 
     def __init__(self, groups: int) -> None:
         self.groups = groups
-        self._history: list[np.ndarray] = []     # the last three valid rows, oldest first
-        self._buf = np.zeros((groups, WINDOW))
-        self._count = 0                           # values written (per group)
-        self._next_update = MIN_VALUES
+        self._width = 2 * groups
+        self._history: list[list[float]] = []    # the last three valid rows, oldest first
+        self._buf = np.zeros((WINDOW, self._width))
+        self._rows = 0                            # third-difference rows written
+        self._next_update = MIN_VALUES // 2       # rows (two values of each group per row)
         self.sd = np.full(groups, np.nan)         # raw (unfiltered) SD per axis, m
+        self.version = 0
 
-    def push(self, row: np.ndarray) -> None:
-        """One frame: ``row`` (groups * 2,) horizontal values; a non-finite row breaks the chain."""
-        if not np.all(np.isfinite(row)):
-            self._history.clear()
-            return
+    def push(self, row: list[float]) -> None:
+        """One frame: ``row`` (groups * 2 floats) horizontal values; a non-finite value breaks the chain."""
         hist = self._history
+        for v in row:
+            if not math.isfinite(v):
+                hist.clear()
+                return
         if len(hist) == 3:
-            d3 = np.abs(row - 3.0 * hist[2] + 3.0 * hist[1] - hist[0]).reshape(self.groups, 2)
-            i = self._count % WINDOW
-            self._buf[:, i:i + 2] = d3 if i + 2 <= WINDOW else d3[:, :WINDOW - i]
-            self._count += 2
-            if self._count >= self._next_update:
-                n = min(self._count, WINDOW)
-                self.sd = MAD_TO_SD * np.median(self._buf[:, :n], axis=1) / math.sqrt(D3_VARIANCE)
-                self._next_update = (self._next_update * 2 if self._next_update < UPDATE_EVERY
-                                     else self._next_update + UPDATE_EVERY)
+            a, b, c = hist
+            self._buf[self._rows % WINDOW] = [abs(r - 3.0 * z + 3.0 * y - x)
+                                              for x, y, z, r in zip(a, b, c, row)]
+            self._rows += 1
+            if self._rows >= self._next_update:
+                n = min(self._rows, WINDOW)
+                pooled = self._buf[:n].reshape(n, self.groups, 2).transpose(1, 0, 2).reshape(self.groups, 2 * n)
+                self.sd = MAD_TO_SD * np.median(pooled, axis=1) / math.sqrt(D3_VARIANCE)
+                self.version += 1
+                self._next_update = (self._next_update * 2 if self._next_update < UPDATE_EVERY // 2
+                                     else self._next_update + UPDATE_EVERY // 2)
             hist.pop(0)
-        hist.append(row.copy())
+        hist.append(row)
