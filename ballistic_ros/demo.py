@@ -106,11 +106,14 @@ class DemoError(Exception):
 
 
 def _step_line(v: dict[str, str], level: int) -> str:
-    verdict = 'holds' if v.get('holds') == 'true' else 'FAILS'
+    verdict = {'holds': 'holds', 'fails': 'FAILS', 'uncertain': 'uncertain'}.get(
+        v.get('verdict', ''), 'holds' if v.get('holds') == 'true' else 'FAILS')
     t = float(v.get('toe_off_time', 'nan'))
-    return (f"step {v.get('step', '?'):>3}  {v.get('side', '?'):>5} toe-off at {t:8.3f} s  {verdict:5}  "
-            f"E={float(v.get('energy', 'nan')):+.3f} J/kg  margin={float(v.get('margin', 'nan')):+.3f} m  "
-            f"(x={float(v.get('com_x', 'nan')):+.3f} m, xdot={float(v.get('com_xdot', 'nan')):+.3f} m/s)")
+    flags = f"  [{v['flags']}]" if v.get('flags') else ''
+    return (f"step {v.get('step', '?'):>3}  {v.get('side', '?'):>5} toe-off at {t:8.3f} s  {verdict:9}  "
+            f"E={float(v.get('energy', 'nan')):+.3f} ± {float(v.get('energy_sd', 'nan')):.3f} J/kg  "
+            f"P(holds)={float(v.get('p_holds', 'nan')):.3f}  margin={float(v.get('margin', 'nan')):+.3f} m  "
+            f"(x={float(v.get('com_x', 'nan')):+.3f} m, xdot={float(v.get('com_xdot', 'nan')):+.3f} m/s){flags}")
 
 
 class _Listener:
