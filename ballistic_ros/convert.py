@@ -35,7 +35,7 @@ One BAG writes into OUT:
   ``--with-inputs`` every topic of the input bag is copied too, byte for byte, with its type and offered
   QoS (types the converter does not know included, using the definitions stored in the bag).
 - ``phase_portrait.png``: ωx against ẋ, energy contours every 0.1 J/kg, the boundary ẋ = −ωx, each
-  toe-off state marked by the foot leaving the ground and coloured by whether the condition holds. States
+  toe-off state marked by the foot leaving the ground and coloured by its verdict (holds, fails, uncertain). States
   not finite or beyond PHASE_LIMIT_M_S are not drawn (a note in the figure and in quality.csv counts them).
   A plot that fails costs only the PNG: every other output is written, quality.csv and stderr say why,
   the exit status is still 0.
@@ -1061,7 +1061,7 @@ def plot_phase_portrait(groups: Sequence[tuple[str, Sequence[Step]]], path: str 
                         title: str = 'Toe-off states') -> int:
     """The study's phase portrait (Fig. 1C/6B): ωx (m/s) horizontally against ẋ (m/s), orbital-energy
     contours every 0.1 J/kg, the boundary ẋ = −ωx (thick dashed), each toe-off state marked by the foot
-    leaving the ground (circle left, triangle right) and coloured by whether the condition holds.
+    leaving the ground (circle left, triangle right) and coloured by its verdict (holds, fails, uncertain).
 
     Returns the number of off-scale steps (not finite, or beyond PHASE_LIMIT_M_S): they are not drawn and
     a note in the figure counts them. The axes, the grid and so the cost are bounded whatever the values."""
@@ -1094,8 +1094,9 @@ def plot_phase_portrait(groups: Sequence[tuple[str, Sequence[Step]]], path: str 
         line_u = np.array([lo_u, hi_u])
         ax.plot(line_u, -line_u, 'k--', linewidth=2.5, label=r'$\dot x = -\omega x$ (E = 0)')
         for side, marker in (('left', 'o'), ('right', '^')):
-            for holds, colour, verdict in ((True, 'tab:green', 'holds'), (False, 'tab:red', 'fails')):
-                sel = np.array([s.side == side and s.holds == holds for s in steps], dtype=bool) & shown
+            for kind, colour, verdict in (('holds', 'tab:green', 'holds'), ('fails', 'tab:red', 'fails'),
+                                          ('uncertain', 'tab:gray', 'uncertain')):
+                sel = np.array([s.side == side and s.verdict == kind for s in steps], dtype=bool) & shown
                 if sel.any():
                     ax.scatter(u[sel], v[sel], marker=marker, c=colour, edgecolors='k', linewidths=0.5, s=36,
                                zorder=3, label=f'{side} toe-off, {verdict} ({int(sel.sum())})')
