@@ -35,8 +35,8 @@ One BAG writes into OUT:
   ``--with-inputs`` every topic of the input bag is copied too, byte for byte, with its type and offered
   QoS (types the converter does not know included, using the definitions stored in the bag).
 - ``phase_portrait.png``: ωx against ẋ, energy contours every 0.1 J/kg, the boundary ẋ = −ωx, each
-  toe-off state marked by the foot leaving the ground and coloured by its verdict (holds, fails, uncertain). States
-  not finite or beyond PHASE_LIMIT_M_S are not drawn (a note in the figure and in quality.csv counts them).
+  toe-off state marked by the foot leaving the ground and coloured by its verdict (holds, fails,
+  uncertain). States not finite or beyond PHASE_LIMIT_M_S are not drawn (a note in the figure and in quality.csv counts them).
   A plot that fails costs only the PNG: every other output is written, quality.csv and stderr say why,
   the exit status is still 0.
 - ``.ballistic-convert``: the marker of a directory this tool wrote (tool, version, time, inputs).
