@@ -8,6 +8,7 @@ over the double support, which points forward overground and on a treadmill alik
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -64,7 +65,8 @@ def unit_vector(heading_deg: float) -> np.ndarray:
     return np.array([math.cos(rad), math.sin(rad)])
 
 
-def direction_of(velocity_xy: np.ndarray, min_speed: float = MIN_DIRECTION_SPEED_MPS) -> np.ndarray | None:
+def direction_of(velocity_xy: np.ndarray | Sequence[float],
+                 min_speed: float = MIN_DIRECTION_SPEED_MPS) -> np.ndarray | None:
     """Unit vector of a mean horizontal velocity, or None when it is too slow to have a direction."""
     vx, vy = float(velocity_xy[0]), float(velocity_xy[1])
     speed = math.hypot(vx, vy)
