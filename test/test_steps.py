@@ -269,3 +269,23 @@ def test_step_parameters_are_refused_when_the_config_is_loaded(params: dict, nam
     from ballistic_ros.core.errors import ConfigError
     with pytest.raises(ConfigError, match=name):
         _cfg(**params)
+
+
+def test_flags_are_documented_names() -> None:
+    """Every flag the checker sets on the synthetic walks and the stepping trials is one of STEP_FLAGS, and
+    every name of STEP_FLAGS is in the README's Definitions."""
+    from pathlib import Path
+
+    from ballistic_ros.core.pipeline import run_pipeline
+    from ballistic_ros.core.records import STEP_FLAGS
+    from ballistic_ros.core.synthetic import generate_gait
+    gait = generate_gait(seed=2, n_steps=6)
+    seen: set[str] = set()
+    for params in ({}, {"events.source": "kinematic"}, {"marker_set": "sagittal14", "omega_mode": "subject"}):
+        cfg = load_config(overrides={**gait.params, **params})
+        for s in run_pipeline(cfg, gait.marker_stamps_ns, gait.markers, gait.load_items).steps:
+            seen |= set(filter(None, s.flags.split(";")))
+    assert "kinematic_events" in seen and seen <= set(STEP_FLAGS)
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    definitions = readme[readme.index("## Definitions"):readme.index("## Topics and files")]
+    assert all(f"`{name}`" in definitions for name in STEP_FLAGS)

@@ -121,6 +121,13 @@ class GaitEvent:
     stance_loaded_from_ns: int | None = None
 
 
+#: The names Step.flags may hold (README "Definitions"); an approximated segment adds "<segment>_approximated"
+#: (the shipped lower-body set: hat_approximated).
+STEP_FLAGS: tuple[str, ...] = ("hat_approximated", "interpolated_com", "kinematic_events", "reference_events",
+                               "outside_domain", "stance_foot_backwards", "from_recording_start",
+                               "after_quiet_standing")
+
+
 @dataclass(frozen=True)
 class Step:
     """The verdict at one toe-off (fields of /ballistic/steps, SI units)."""
@@ -137,7 +144,7 @@ class Step:
     energy_sd: float = float("nan")   # J/kg, standard uncertainty of energy (core/uncertainty.py)
     p_holds: float = float("nan")     # probability that the condition holds, given that uncertainty
     verdict: str = "uncertain"        # holds | fails | uncertain (core/uncertainty.verdict)
-    flags: str = ""                   # ';'-joined names of what qualifies the verdict (STEP_FLAGS)
+    flags: str = ""                   # ';'-joined names of what qualifies the verdict, of STEP_FLAGS
     energy_sd_timing: float = float("nan")  # J/kg, the parts of energy_sd: event timing,
     energy_sd_noise: float = float("nan")   # marker noise,
     energy_sd_model: float = float("nan")   # the anthropometric model (HAT COM location)
