@@ -392,13 +392,14 @@ def encode_com(sample: ComSample, stance: str | None, com_x: float, com_xdot: fl
     s = sample
     try:
         sec, nsec = divmod(int(s.stamp_ns), NS_PER_S)
+        noise = s.noise.tolist()
         return _COM_STRUCT.pack(
             _CDR_LE, sec, nsec, _COM_MID,
             com_x, *s.lab.tolist(), *s.rel_left.tolist(), *s.rel_right.tolist(), code,
-            1.0 if s.interpolated else 0.0, s.noise[0], s.noise[2], s.noise[3], *s.hat_sens.tolist(),
+            1.0 if s.interpolated else 0.0, noise[0], noise[2], noise[3], *s.hat_sens.tolist(),
             len(COM_FIELDS),
             com_xdot, *s.lab_vel.tolist(), *s.rel_left_vel.tolist(), *s.rel_right_vel.tolist(), _NAN, _NAN,
-            s.noise[1], _NAN, _NAN, *s.hat_sens_vel.tolist(),
+            noise[1], _NAN, _NAN, *s.hat_sens_vel.tolist(),
             0)
     except AttributeError:  # array-likes that are not ndarrays
         w = "/ballistic/com: sample"

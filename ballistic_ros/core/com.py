@@ -366,7 +366,7 @@ class StanceTracker:
     def __init__(self, cfg: Config) -> None:
         heading = parse_heading(cfg.progression_axis)
         self._fixed_e = None if heading is None else tuple(unit_vector(heading).tolist())
-        self._belt_speed = belt_speed(cfg)
+        self._belt_speed = belt_speed(cfg.params)
         self._gap_ns = int(round(max(cfg.max_interpolate_s, 1.0 / cfg.cutoff_hz) * NS_PER_S))
         self.reset()
 

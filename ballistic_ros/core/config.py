@@ -33,7 +33,7 @@ from .errors import ConfigError
 from . import regressions  # noqa: F401  (registers the marker-set regression functions)
 from .markerset import MarkerSet
 from .plausibility import LoadLimits, MarkerLimits
-from .progression import MAX_BELT_SPEED_MPS, parse_heading
+from .progression import belt_speed, parse_heading
 from .records import Foot
 
 _AXES = ("+x", "-x", "+y", "-y")
@@ -448,6 +448,10 @@ def check_marker_rate(rate_hz: float, cutoff_hz: float, lag_s: float, detected: 
                           f"half a period of the cut-off)")
 
 
+#: ``omega_mode``: each step its own omega, or one per subject (core/steps.py).
+OMEGA_MODES = ("step", "subject")
+
+
 def _stage_choice(params: Mapping[str, Any], key: str, choices: tuple[str, ...]) -> str:
     """A string parameter that must be one of ``choices``."""
     value = params.get(key, choices[0])
@@ -500,11 +504,8 @@ def resolve(flat: Mapping[str, Any]) -> Config:
     # the stages' own parameters, validated here too so that nodes and tools refuse them alike at start
     MarkerLimits.from_params(p, gap)
     LoadLimits.from_params(p)
-    _stage_choice(p, "omega_mode", ("step", "subject"))
-    belt = p.get("treadmill_belt_speed_mps", 0.0)
-    if isinstance(belt, bool) or not isinstance(belt, (int, float)) or not 0 <= belt < MAX_BELT_SPEED_MPS:
-        raise ConfigError(f"treadmill_belt_speed_mps: expected a belt speed in m/s (0 = overground, "
-                          f"< {MAX_BELT_SPEED_MPS:g}), got {belt!r}")
+    _stage_choice(p, "omega_mode", OMEGA_MODES)
+    belt_speed(p)
     topics = _topics(p)
     return Config(
         subject_id=subject_id, body_mass_kg=mass, height_m=height,

@@ -32,8 +32,7 @@ import numpy as np
 
 from . import pendulum, uncertainty
 from .anthropometry import hat_com_fraction_spread
-from .config import Config
-from .errors import ConfigError
+from .config import OMEGA_MODES, Config
 from .progression import belt_speed, direction_of, heading_of, parse_heading, unit_vector
 from .records import NS_PER_S, ComSample, Foot, GaitEvent, QualityIssue, Step, format_time_ns, other_foot
 
@@ -53,7 +52,6 @@ _COLUMNS = 16
 #: out of the rows' validity checks): ComSample.noise (4), hat_sens (3), hat_sens_vel (3).
 _NOISE, _HAT_SENS, _HAT_SENS_VEL = slice(0, 4), slice(4, 7), slice(7, 10)
 _AUX_COLUMNS = 10
-_OMEGA_MODES = ("step", "subject")
 #: A stance ankle moving backwards faster than this over the double support (m/s, relative to the ground
 #: as configured) is not a foot on the ground: a treadmill whose belt speed is not set (the belt carries
 #: the foot back at the walking speed, >= 0.4 m/s even for slow gait). Overground a rolling stance foot
@@ -68,14 +66,6 @@ _AFTER_STANDING = "after_quiet_standing"
 #: it is swinging (a swing foot moves at 2-5 m/s in walking; a planted one at a few mm/s, a rolling stance
 #: foot at +0.05..+0.13 m/s on the Vicon trials), so events of a step were missed: no verdict.
 _STANDING_FOOT_MPS = 1.0
-
-
-def omega_mode(cfg: Config) -> str:
-    """``omega_mode``: ``step`` (each step its own omega) or ``subject`` (running mean over the steps)."""
-    mode = str(cfg.params.get("omega_mode", "step"))
-    if mode not in _OMEGA_MODES:
-        raise ConfigError(f"omega_mode: expected one of {', '.join(_OMEGA_MODES)}, got {mode!r}")
-    return mode
 
 
 @dataclass
@@ -101,8 +91,8 @@ class StepChecker:
         self._subject_omega = subject_omega
         heading = parse_heading(cfg.progression_axis)
         self._fixed_e = None if heading is None else unit_vector(heading)
-        self._belt_speed = belt_speed(cfg)
-        self._omega_mode = omega_mode(cfg)
+        self._belt_speed = belt_speed(cfg.params)              # both validated by config.resolve
+        self._omega_mode = str(cfg.params.get("omega_mode", OMEGA_MODES[0]))
         self._omega_sum = 0.0
         self._omega_n = 0
         self._backwards_open = False
@@ -330,7 +320,8 @@ class StepChecker:
                                        f"{when}: COM invalid during the double support (marker gap); no verdict",
                                        key=""))
             return None
-        e = self._fixed_e if self._fixed_e is not None else direction_of(vel[lo:hi + 1, :2].mean(axis=0))
+        mean_vel = vel[lo:hi + 1, :2].mean(axis=0)   # of COM - ankle over the double support
+        e = self._fixed_e if self._fixed_e is not None else direction_of(mean_vel)
         if e is None:
             issues.append(QualityIssue(p.toe_off_ns, self.node, "WARN",
                                        f"{when}: the COM hardly moved relative to the {p.stance} ankle over the "
@@ -394,7 +385,6 @@ class StepChecker:
             # support, i.e. of its displacement over T: noise turns it by sqrt(2) sd / (T |v|) radians, which
             # moves x by the lateral COM - ankle offset times that angle (and xdot, l likewise)
             span_s = (stamps[min(hi, len(stamps) - 1)] - stamps[lo]) / NS_PER_S
-            mean_vel = vel[lo:hi + 1, :2].mean(axis=0)
             turn = np.sqrt(2.0) * rel_noise / (span_s * float(np.hypot(*mean_vel))) if span_s > 0 else np.nan
             side = np.array([-e[1], e[0]])
             dl_turn = float(np.mean((rel_ds[:, :2] @ e) * (rel_ds[:, :2] @ side) / sag))
