@@ -452,6 +452,23 @@ def place_body_markers(cfg: Config, com_lab: np.ndarray, foot_markers: dict[str,
     return names, xyz, residual, stretch
 
 
+def synthetic_config(marker_rate_hz: float, load_rate_hz: float, body_mass_kg: float, height_m: float,
+                     on_fraction: float, off_fraction: float, noise_n: float) -> tuple[dict[str, Any], Config]:
+    """The arguments every synthetic generator shares, checked; their params (a synthetic trial's params
+    YAML) and the Config the generator builds its markers with."""
+    if not (0 < off_fraction <= on_fraction <= 0.4):
+        raise ValueError("expected 0 < off_fraction <= on_fraction <= 0.4")
+    if marker_rate_hz <= 0 or load_rate_hz <= 0:
+        raise ValueError("rates must be > 0 Hz")
+    if noise_n < 0:
+        raise ValueError("noise_n must be >= 0")
+    params: dict[str, Any] = {"subject_id": "synthetic", "body_mass_kg": float(body_mass_kg),
+                              "height_m": float(height_m), "events.on_fraction": float(on_fraction),
+                              "events.off_fraction": float(off_fraction),
+                              "events.kinematic_max_disagreement_s": _KINEMATIC_TOLERANCE_S}
+    return params, load_config(overrides=params)
+
+
 def generate_gait(seed: int = 0, n_steps: int = 12, marker_rate_hz: float = 100.0,
                   load_rate_hz: float = 500.0, direction: str = "+x",
                   energies: Sequence[float] | None = None, body_mass_kg: float = 70.0,
@@ -460,21 +477,12 @@ def generate_gait(seed: int = 0, n_steps: int = 12, marker_rate_hz: float = 100.
     """Generate a synthetic walk of ``n_steps`` toe-offs with truth (see the module doc)."""
     if n_steps < 1:
         raise ValueError(f"n_steps: expected >= 1, got {n_steps}")
-    if not (0 < off_fraction <= on_fraction <= 0.4):
-        raise ValueError("expected 0 < off_fraction <= on_fraction <= 0.4")
-    if marker_rate_hz <= 0 or load_rate_hz <= 0:
-        raise ValueError("rates must be > 0 Hz")
-    if noise_n < 0:
-        raise ValueError("noise_n must be >= 0")
+    params, cfg = synthetic_config(marker_rate_hz, load_rate_hz, body_mass_kg, height_m, on_fraction,
+                                   off_fraction, noise_n)
     e_vec, n_vec = direction_vectors(direction)
     up = np.array([0.0, 0.0, 1.0])
     rng = np.random.default_rng(seed)
 
-    params: dict[str, Any] = {"subject_id": "synthetic", "body_mass_kg": float(body_mass_kg),
-                              "height_m": float(height_m), "events.on_fraction": float(on_fraction),
-                              "events.off_fraction": float(off_fraction),
-                              "events.kinematic_max_disagreement_s": _KINEMATIC_TOLERANCE_S}
-    cfg = load_config(overrides=params)
     gravity = cfg.gravity
     body_weight = cfg.body_weight_n
     H = float(height_m)

@@ -57,12 +57,11 @@ from typing import Any
 import numpy as np
 
 from . import pendulum
-from .config import load_config
 from .records import NS_PER_S, Foot, GaitEvent, other_foot
 from .synthetic import (_ACC_MAX, _ANKLE_H, _BUMP_ACC, _BUMP_MAX, _COM_ABOVE_ANKLE_H, _D, _HEEL_OFFSET,
-                        _HIP_HALF_WIDTH, _KINEMATIC_TOLERANCE_S, _LIFT_RANGE, _LOAD_CLOCK_OFFSET_NS, _RAMP_S,
+                        _HIP_HALF_WIDTH, _LIFT_RANGE, _LOAD_CLOCK_OFFSET_NS, _RAMP_S,
                         _RAMP_SHARE, _SHANK_H, _THIGH_H, _TOE_OFFSET, SyntheticGait, SyntheticStepTruth, _bump,
-                        _Model, _poly3, _septic, direction_vectors, place_body_markers)
+                        _Model, _poly3, _septic, direction_vectors, place_body_markers, synthetic_config)
 
 __all__ = ["STEP_LENGTHS_M", "SteppingTruth", "generate_stepping"]
 
@@ -280,22 +279,13 @@ def generate_stepping(step_length_m: float = 0.5, seed: int = 0, steps: int = 1,
         raise ValueError(f"step_length_m: expected 0.2-0.8 m, got {step_length_m}")
     if steps < 1:
         raise ValueError(f"steps: expected >= 1, got {steps}")
-    if not (0 < off_fraction <= on_fraction <= 0.4):
-        raise ValueError("expected 0 < off_fraction <= on_fraction <= 0.4")
-    if marker_rate_hz <= 0 or load_rate_hz <= 0:
-        raise ValueError("rates must be > 0 Hz")
-    if noise_n < 0:
-        raise ValueError("noise_n must be >= 0")
     if standing_s is not None and standing_s < 0:
         raise ValueError("standing_s must be >= 0")
+    params, cfg = synthetic_config(marker_rate_hz, load_rate_hz, body_mass_kg, height_m, on_fraction,
+                                   off_fraction, noise_n)
     e_vec, n_vec = direction_vectors(direction)
     up = np.array([0.0, 0.0, 1.0])
     rng = np.random.default_rng(seed)
-    params: dict[str, Any] = {"subject_id": "synthetic", "body_mass_kg": float(body_mass_kg),
-                              "height_m": float(height_m), "events.on_fraction": float(on_fraction),
-                              "events.off_fraction": float(off_fraction),
-                              "events.kinematic_max_disagreement_s": _KINEMATIC_TOLERANCE_S}
-    cfg = load_config(overrides=params)
     gravity, body_weight, H = cfg.gravity, cfg.body_weight_n, float(height_m)
     sc = H / 1.75
     L = float(step_length_m)
