@@ -238,6 +238,20 @@ def _same_but_number(a: dict[str, str], b: dict[str, str]) -> bool:
     return {k: v for k, v in a.items() if k != 'step'} == {k: v for k, v in b.items() if k != 'step'}
 
 
+#: Step keys that depend on how much data the COM estimator has seen: its marker-noise estimate starts over
+#: when the node restarts (an estimate from the data it has, not the offline run's whole recording).
+_NOISE_HISTORY_KEYS = ('energy_sd_noise', 'energy_sd', 'p_holds')
+
+
+def _same_after_restart(a: dict[str, str], b: dict[str, str]) -> bool:
+    """The same step but its number and the noise estimate's history: every other value identical, energy_sd and
+    p_holds within 1 %, the same verdict."""
+    fixed = ('step',) + _NOISE_HISTORY_KEYS
+    if {k: v for k, v in a.items() if k not in fixed} != {k: v for k, v in b.items() if k not in fixed}:
+        return False
+    return all(float(a[k]) == pytest.approx(float(b[k]), rel=0.01, abs=1e-6) for k in ('energy_sd', 'p_holds'))
+
+
 def test_kill_and_restart_com_estimator(get_bag: Callable[[str], Bag], procs: Procs, listener: Listener) -> None:
     bag = get_bag('seed3-mcap-100hz-long')
     seg_stamps: list[int] = []
@@ -282,7 +296,9 @@ def test_kill_and_restart_com_estimator(get_bag: Callable[[str], Bag], procs: Pr
     assert new.alive()
     # no false verdict: every live step is an offline step (the numbering goes on over the crash)
     for s in live:
-        assert s['toe_off_time'] in by_time and _same_but_number(s, by_time[s['toe_off_time']]), (s, procs.dump())
+        off = by_time.get(s['toe_off_time'])
+        assert off is not None and _same_after_restart(s, off), (
+            s, off, {k: (v, off.get(k)) for k, v in s.items() if off and v != off.get(k)}, procs.dump())
     assert [int(s['step']) for s in live] == list(range(1, len(live) + 1))
 
 
